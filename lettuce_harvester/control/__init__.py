@@ -1,0 +1,1 @@
+"""Control core: vehicle model, time-state form, reference, cost, solvers, controllers."""

@@ -1,0 +1,103 @@
+"""The MPC planner: reference (23-28) -> discrete problem (29-31) -> solver -> input sequence."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import ParamError, param
+from .cost import QuadraticCost
+from .geometry import Pose, VehicleGeometry, tip_position
+from .reference import Reference, build_reference
+from .solvers import SOLVERS, SolveResult, make_solver
+from .timestate import TimeStateModel, mu2_turn
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """Controller settings. Defaults: the paper's (Sec. 4.1) plus the tuned switching penalty."""
+
+    policy: str = param("mpc", "control law: the MPC, or the paper's on-off laws 1 and 2",
+                        choices=("mpc", "onoff", "onoff-deadband"))
+    control_period_s: float = param(0.04, "Delta t: control (and detection) period, s",
+                                    0.001, 1.0)
+    horizon_s: float = param(13.0, "T: prediction horizon, s", 0.1, 100.0)
+    horizon_steps: int = param(13, "N_tau: partitions of the horizon (N inputs)", 1, 30)
+    q: list[float] = param([15.0, 10.0], "Q = diag(q1, q2): stage weight on (z1, z2) (eq. 34)",
+                           0.0, 1e6, length=2)
+    s_f: list[float] = param([1.0, 0.1], "S_f = diag(sf1, sf2): terminal weight (eq. 33)",
+                             0.0, 1e6, length=2)
+    switch_penalty: float = param(0.3, "lambda: cost per unit |mu2[k] - mu2[k-1]|, including "
+                                  "the change from the input applied now; 0 = the paper's cost",
+                                  0.0, 1e6)
+    solver: str = param("sphere", "discrete solver: exact sphere decoder, the paper's "
+                        "relaxation + neighbourhood search, or exhaustive enumeration",
+                        choices=tuple(SOLVERS))
+    time_budget_s: float = param(0.02, "solver time budget; on overrun the best sequence found "
+                                 "so far is used and a deadline miss is counted, s", 0.0005, 1.0)
+    max_nodes: int = param(200000, "sphere decoder node budget per solve", 100, 100000000)
+    actuator_delay_s: float = param(0.0, "command-to-track latency predicted over with the "
+                                    "commands already sent, s", 0.0, 2.0)
+    max_blind_distance_m: float = param(1.5, "travel with no head in view before STOP (end of "
+                                        "row), m", 0.05, 100.0)
+
+    def check(self) -> None:
+        if self.horizon_s / self.horizon_steps <= 0.0:
+            raise ParamError("horizon_s / horizon_steps must be > 0")
+        if self.q[0] + self.s_f[0] <= 0.0:
+            raise ParamError("q[0] and s_f[0] cannot both be 0 (nothing would pull the harvest "
+                             "unit to the heads)")
+
+    @property
+    def dtau_s(self) -> float:
+        """Delta tau = T / N_tau, the MPC sampling period (s)."""
+        return self.horizon_s / self.horizon_steps
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One MPC solve: the chosen steering sequence and what it was based on."""
+
+    u: np.ndarray  # (N,) steering indices; u[0] is applied
+    reference: Reference
+    predicted: np.ndarray  # (N+1, 2): predicted (x, y) of the vehicle centre
+    result: SolveResult
+    solve_time_ms: float
+
+
+class MpcPlanner:
+    """Holds everything that is constant per parameter set (model, Hessian, solver factor)."""
+
+    def __init__(self, params: MpcParams, vehicle: VehicleGeometry) -> None:
+        self.params = params
+        self.vehicle = vehicle
+        self.mu_turn = mu2_turn(vehicle.track_gauge_m)
+        # mu1 = v_on (Sec. 3.2: cos(theta) ~ 1, mu1 = v = const)
+        self.model = TimeStateModel.discretise(vehicle.v_on_mps, params.dtau_s)
+        self.cost = QuadraticCost(self.model, params.horizon_steps, tuple(params.q),
+                                  tuple(params.s_f), self.mu_turn)
+        self.solver = make_solver(params.solver, self.cost.hessian_u, max_nodes=params.max_nodes)
+        self._warm: np.ndarray | None = None
+
+    def plan(self, pose: Pose, heads_xy: np.ndarray, u_prev: int,
+             fallback_slope: float = 0.0) -> Plan:
+        """Solve for the vehicle at ``pose`` with accepted heads ``heads_xy`` (field frame)."""
+        p, d_h = self.params, self.vehicle.harvest_offset_m
+        z2_now = math.tan(pose.theta)
+        ref = build_reference(tip_position(pose, d_h), z2_now, heads_xy, p.horizon_steps,
+                              self.model.dz3_m, d_h, fallback_slope)
+        z0 = np.array([pose.x, z2_now])
+        problem = self.cost.problem(z0, ref.z12, p.switch_penalty, u_prev)
+        t0 = time.perf_counter()
+        result = self.solver.solve(problem, self._warm, p.time_budget_s)
+        solve_ms = 1000.0 * (time.perf_counter() - t0)
+        self._warm = result.u.astype(float)
+        z = self.model.predict(z0, result.u * self.mu_turn)
+        predicted = np.column_stack((z[:, 0], pose.y + self.model.dz3_m * np.arange(len(z))))
+        return Plan(result.u, ref, predicted, result, solve_ms)
+
+    def reset(self) -> None:
+        self._warm = None

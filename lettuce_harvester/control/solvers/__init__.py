@@ -1,0 +1,27 @@
+"""Solvers of the discrete MPC problem u in {-1, 0, 1}^N, one interface (``Solver``)."""
+
+from __future__ import annotations
+
+from .base import SolveResult, Solver
+from .enumeration import EnumerationSolver
+from .neighbourhood import NeighbourhoodSolver
+from .sphere_decoder import SphereDecoder
+
+SOLVERS: dict[str, type] = {
+    "sphere": SphereDecoder,
+    "neighbourhood": NeighbourhoodSolver,
+    "enumeration": EnumerationSolver,
+}
+
+
+def make_solver(name: str, hessian, **kwargs) -> Solver:  # noqa: ANN001 - numpy array
+    """A solver by name ('sphere', 'neighbourhood', 'enumeration') for a fixed Hessian."""
+    try:
+        cls = SOLVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown solver {name!r}; expected one of {sorted(SOLVERS)}") from None
+    return cls(hessian, **kwargs)
+
+
+__all__ = ["SOLVERS", "EnumerationSolver", "NeighbourhoodSolver", "SolveResult", "Solver",
+           "SphereDecoder", "make_solver"]

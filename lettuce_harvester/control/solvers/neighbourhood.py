@@ -1,0 +1,39 @@
+"""The paper's approach (Sec. 3.4, after Maruyama et al. 2013), kept as a baseline.
+
+Relax u to the box [-1, 1]^N, minimise the convex quadratic there by projected gradient, round
+to the nearest input levels, then improve by local search in the neighbourhood of single-input
+changes using the gradient of J (the change of one input by delta changes the objective by
+delta * grad_i + delta^2 H_ii / 2, plus the switching-penalty change). Not guaranteed optimal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..cost import DiscreteProblem
+from .base import SolveResult, local_search
+
+
+class NeighbourhoodSolver:
+    """Relaxation + rounding + single-flip local search."""
+
+    def __init__(self, hessian: np.ndarray, relax_iterations: int = 40,
+                 max_moves: int = 64, **_: object) -> None:
+        self._h = np.asarray(hessian, dtype=float)
+        self._step = 1.0 / float(np.linalg.eigvalsh(self._h)[-1])
+        self.relax_iterations = relax_iterations
+        self.max_moves = max_moves
+
+    def relaxed(self, problem: DiscreteProblem, start: np.ndarray | None = None) -> np.ndarray:
+        """Box-constrained continuous minimiser of 1/2 u'Hu + g'u (projected gradient)."""
+        h, g = self._h, problem.linear
+        x = np.zeros(len(g)) if start is None else np.clip(np.asarray(start, float), -1, 1)
+        for _ in range(self.relax_iterations):
+            x = np.clip(x - self._step * (h @ x + g), -1.0, 1.0)
+        return x
+
+    def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
+              time_budget_s: float | None = None) -> SolveResult:
+        u0 = np.rint(self.relaxed(problem, warm_start))
+        u, val, evaluated = local_search(problem, u0, self.max_moves)
+        return SolveResult(u.astype(np.int8), val, evaluated + 1, optimal=False)

@@ -1,0 +1,134 @@
+"""Head tracking: fuse per-frame detections into stable heads in the field (odom) frame.
+
+Each frame's detections (vehicle frame, metres) are moved into the field frame with the pose at
+the frame's stamp, so the vehicle's motion is compensated, and associated greedily to the
+nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits; an unconfirmed
+track that is missed ``max_misses`` times in a row while in view dies (spurious blobs), a
+confirmed one only after ``max_misses_confirmed`` (a head hidden for a while is kept). Tracks
+out of view are kept until the harvest unit tip has passed them by ``drop_behind_m``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.geometry import Pose, vehicle_to_field
+from ..params import param
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Association and life-cycle settings of the head tracker."""
+
+    assoc_radius_m: float = param(0.06, "gate for associating a detection to a track, m",
+                                  0.001, 1.0)
+    confirm_hits: int = param(5, "hits before a track counts as a head", 1, 1000)
+    max_misses: int = param(3, "consecutive in-view misses that kill an unconfirmed track",
+                            1, 1000)
+    max_misses_confirmed: int = param(50, "consecutive in-view misses that kill a confirmed "
+                                      "track", 1, 100000)
+    smoothing_window: int = param(50, "hits averaged into a track's position (then EMA)",
+                                  1, 100000)
+    drop_behind_m: float = param(0.10, "drop a track this far behind the harvest unit tip, m",
+                                 0.0, 10.0)
+
+
+@dataclass
+class Track:
+    """One head hypothesis in the field frame (metres)."""
+
+    id: int
+    x: float
+    y: float
+    hits: int
+    misses: int
+    first_seen_s: float
+    last_seen_s: float
+    confirmed: bool = False
+
+
+class HeadTracker:
+    """Multi-frame head tracker; deterministic, no I/O."""
+
+    def __init__(self, params: TrackingParams | None = None) -> None:
+        self.params = params or TrackingParams()
+        self.tracks: list[Track] = []
+        self._next_id = 1
+        self.frames = 0
+        self.rejected_nonfinite = 0
+
+    def update(self, stamp_s: float, points_vehicle: np.ndarray, pose: Pose,
+               in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        """Add one frame. ``points_vehicle`` (n, 2) in the vehicle frame at ``pose``;
+        ``in_view(points_field) -> mask`` tells which tracks the camera should have seen (for
+        miss counting); without it every track counts as in view. Non-finite rows are dropped
+        and counted."""
+        p = self.params
+        self.frames += 1
+        pts = np.asarray(points_vehicle, dtype=float).reshape(-1, 2)
+        finite = np.isfinite(pts).all(axis=1)
+        if not finite.all():
+            self.rejected_nonfinite += int((~finite).sum())
+            pts = pts[finite]
+        field_pts = vehicle_to_field(pts, pose) if len(pts) else pts
+        tracks = self.tracks
+        matched_tracks: set[int] = set()
+        matched_dets: set[int] = set()
+        if tracks and len(field_pts):
+            txy = np.array([(t.x, t.y) for t in tracks])
+            dist = np.hypot(field_pts[:, None, 0] - txy[None, :, 0],
+                            field_pts[:, None, 1] - txy[None, :, 1])
+            order = np.argsort(dist, axis=None)
+            for flat in order:
+                di, ti = divmod(int(flat), len(tracks))
+                if dist[di, ti] > p.assoc_radius_m:
+                    break
+                if di in matched_dets or ti in matched_tracks:
+                    continue
+                matched_dets.add(di)
+                matched_tracks.add(ti)
+                t = tracks[ti]
+                t.hits += 1
+                t.misses = 0
+                t.last_seen_s = stamp_s
+                a = 1.0 / min(t.hits, p.smoothing_window)
+                t.x += a * (field_pts[di, 0] - t.x)
+                t.y += a * (field_pts[di, 1] - t.y)
+                if t.hits >= p.confirm_hits:
+                    t.confirmed = True
+        if tracks:
+            unmatched = [i for i in range(len(tracks)) if i not in matched_tracks]
+            if unmatched:
+                if in_view is None:
+                    seen = np.ones(len(unmatched), dtype=bool)
+                else:
+                    seen = in_view(np.array([(tracks[i].x, tracks[i].y) for i in unmatched]))
+                for i, s in zip(unmatched, seen, strict=True):
+                    if s:
+                        tracks[i].misses += 1
+        for di in range(len(field_pts)):
+            if di not in matched_dets:
+                tracks.append(Track(self._next_id, float(field_pts[di, 0]),
+                                    float(field_pts[di, 1]), 1, 0, stamp_s, stamp_s,
+                                    confirmed=p.confirm_hits <= 1))
+                self._next_id += 1
+        self.tracks = [t for t in tracks if t.misses < (
+            p.max_misses_confirmed if t.confirmed else p.max_misses)]
+
+    def drop_behind(self, tip_y_vehicle: Callable[[np.ndarray], np.ndarray]) -> list[Track]:
+        """Remove tracks the tip has passed: ``tip_y_vehicle(points_field)`` gives each point's
+        forward distance ahead of the tip (m). Returns the dropped tracks."""
+        if not self.tracks:
+            return []
+        ahead = tip_y_vehicle(np.array([(t.x, t.y) for t in self.tracks]))
+        keep = ahead >= -self.params.drop_behind_m
+        dropped = [t for t, k in zip(self.tracks, keep, strict=True) if not k]
+        self.tracks = [t for t, k in zip(self.tracks, keep, strict=True) if k]
+        return dropped
+
+    def confirmed(self) -> list[Track]:
+        """Confirmed tracks sorted by y (field frame)."""
+        return sorted((t for t in self.tracks if t.confirmed), key=lambda t: t.y)

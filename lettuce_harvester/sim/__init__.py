@@ -1,0 +1,1 @@
+"""Simulation: true kinematics, fields and scenarios, cameras, actuators, the closed loop."""

@@ -1,0 +1,50 @@
+# Camera perception: intrinsics, mounting and head-detector thresholds (ROS 2 params file).
+# Vehicle frame (base_link): x right, y forward, z up, metres; angles in radians.
+# Defaults: 640x480, fx = fy = 630 px, straight down from 1.00 m at y = 1.14 m:
+# FOV 53.9 x 41.7 deg, ground footprint x [-0.508, 0.508] m, y [0.759, 1.521] m, 1.59 mm/px,
+# i.e. the paper's window (y 0.93-1.35 m, x +-0.15 m) with >= 0.17 m margin on every side.
+# Loaded by lettuce_harvester.perception.detector.load_camera_config; test_perception_detector
+# checks that these values equal the dataclass defaults.
+camera_node:
+  ros__parameters:
+    intrinsics:
+      width_px: 640
+      height_px: 480
+      fx: 630.0
+      fy: 630.0
+      cx: 319.5
+      cy: 239.5
+      k1: 0.0
+      k2: 0.0
+      p1: 0.0
+      p2: 0.0
+      k3: 0.0
+      calibration_file: ""   # OpenCV %YAML:1.0 or ROS camera_info YAML; replaces the above
+    mounting:
+      x_m: 0.0
+      y_m: 1.14
+      height_m: 1.0
+      pitch_rad: 1.5707963267948966   # pi/2: looking straight down
+      yaw_rad: 0.0
+    detector:
+      work_width_px: 320
+      vegetation_threshold_min: 0.05
+      vegetation_threshold_max: 0.14
+      pale_threshold_min: 0.66
+      pale_threshold_max: 0.8
+      pale_ratio_max: 1.08
+      texture_max: 0.16
+      head_diameter_min_m: 0.15
+      head_diameter_max_m: 0.3
+      ball_fraction_min: 0.33
+      ball_fraction_max: 0.7
+      min_circularity: 0.7
+      min_solidity: 0.88
+      min_leaf_ring: 0.45
+      border_margin_px: 2
+      rosette_fallback: true
+      min_confidence: 0.3
+      plane_height_m: 0.0
+      black_level: 6.0
+      saturated_fraction: 0.5
+      warn_interval_s: 5.0

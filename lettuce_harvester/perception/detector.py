@@ -1,0 +1,516 @@
+"""Lettuce head detection: pixels -> head centres on the ground in the vehicle frame.
+
+Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it within a few ms):
+
+1. vegetation: normalized excess green (float, clipped) > Otsu threshold, opening/closing;
+2. head balls: the compact head is paler (higher red/green ratio), smoother (low local
+   contrast) and rounder than the wrapper leaves around it. Pale-and-smooth pixels
+   (Otsu threshold on r/g inside the vegetation, clamped), opening, hole filling;
+3. splitting: components with more than one distance-transform peak are split by watershed;
+4. checks: equivalent radius on the ground (via the camera's metres per pixel) against the
+   expected ball size, circularity, solidity, vegetation around the ball, not cut by the border;
+   this rejects weeds, stones, straw and leaf midribs;
+5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
+   head whose ball is hidden) gives a head at its distance-transform centre, lower confidence;
+6. centre by image moments, projected to the ground plane ``z = plane_height_m``.
+
+Works the same on open soil and under a closed canopy, because step 2 never needs soil.
+Bad input (wrong encoding or dtype, unexpected size, empty, black, saturated, NaN) returns no
+heads and logs a counted, rate-limited warning; ``detect`` never raises.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..params import ParamError, build, check_known, config_dir, load_params_file, param
+from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
+from .segmentation import (
+    disk,
+    excess_green,
+    fill_holes,
+    local_contrast,
+    open_close,
+    threshold_clamped,
+)
+
+LOG = logging.getLogger(__name__)
+
+ENCODINGS = {"bgr8": (3, False), "rgb8": (3, True), "bgra8": (4, False), "rgba8": (4, True)}
+"""Accepted sensor_msgs/Image encodings: channel count and whether red comes first."""
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Thresholds of the head detector (units in each description)."""
+
+    work_width_px: int = param(320, "processing width, px: the input is downscaled (INTER_AREA, "
+                               "aspect kept, never upscaled) to this width", 32, 4096)
+    vegetation_threshold_min: float = param(0.05, "lower clamp of the Otsu threshold on "
+                                            "normalized ExG (2g-r-b)/(r+g+b), unitless",
+                                            -0.5, 1.0)
+    vegetation_threshold_max: float = param(0.14, "upper clamp of the Otsu threshold on "
+                                            "normalized ExG, unitless", -0.5, 1.0)
+    pale_threshold_min: float = param(0.66, "lower clamp of the Otsu threshold on r/g that "
+                                      "separates the pale head ball from leaves", 0.1, 2.0)
+    pale_threshold_max: float = param(0.80, "upper clamp of the r/g ball threshold", 0.1, 2.0)
+    pale_ratio_max: float = param(1.08, "r/g above this is soil, straw or stones, not a ball",
+                                  0.5, 3.0)
+    texture_max: float = param(0.16, "local contrast (std/mean over 5x5 px at work scale) "
+                               "above which a pixel is leaf texture, not ball", 0.0, 2.0)
+    head_diameter_min_m: float = param(0.15, "smallest expected head (rosette) diameter, m",
+                                       0.01, 1.0)
+    head_diameter_max_m: float = param(0.30, "largest expected head (rosette) diameter, m",
+                                       0.01, 2.0)
+    ball_fraction_min: float = param(0.33, "smallest head-ball diameter / head diameter",
+                                     0.05, 1.0)
+    ball_fraction_max: float = param(0.70, "largest head-ball diameter / head diameter",
+                                     0.05, 1.0)
+    min_circularity: float = param(0.70, "smallest 4 pi area / perimeter^2 of a ball", 0.0, 1.0)
+    min_solidity: float = param(0.88, "smallest area / convex-hull area of a ball", 0.0, 1.0)
+    min_leaf_ring: float = param(0.45, "smallest vegetation fraction in the ring around a ball",
+                                 0.0, 1.0)
+    border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
+                                  "px) are cut off and rejected", 0, 100)
+    rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
+                                   "no ball (open soil only)")
+    min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
+    plane_height_m: float = param(0.0, "height of the plane the head centres are projected "
+                                  "onto (0 = ground; head tops are higher), m", -1.0, 2.0)
+    black_level: float = param(6.0, "mean intensity below which a frame is black, 0..255",
+                               0.0, 255.0)
+    saturated_fraction: float = param(0.5, "fraction of saturated pixels (all channels >= 250) "
+                                      "above which a frame is rejected", 0.0, 1.0)
+    warn_interval_s: float = param(5.0, "minimum time between two bad-input warnings of the "
+                                   "same kind, s", 0.0, 3600.0)
+
+    def check(self) -> None:
+        """Cross-field checks: each min must not exceed its max."""
+        pairs = [("vegetation_threshold", self.vegetation_threshold_min,
+                  self.vegetation_threshold_max),
+                 ("pale_threshold", self.pale_threshold_min, self.pale_threshold_max),
+                 ("head_diameter", self.head_diameter_min_m, self.head_diameter_max_m),
+                 ("ball_fraction", self.ball_fraction_min, self.ball_fraction_max)]
+        for name, lo, hi in pairs:
+            if lo > hi:
+                raise ParamError(f"detector.{name} min {lo} must be <= max {hi}")
+
+
+@dataclass(frozen=True)
+class Head:
+    """A detected head: pixel centre (u, v) in the input image, ground centre (x, y) in the
+    vehicle frame in metres, head-ball radius in metres, confidence in [0, 1]."""
+
+    u: float
+    v: float
+    x: float
+    y: float
+    radius: float
+    confidence: float
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON-friendly dict (px, m)."""
+        return {"u": round(self.u, 2), "v": round(self.v, 2), "x": round(self.x, 5),
+                "y": round(self.y, 5), "radius": round(self.radius, 5),
+                "confidence": round(self.confidence, 3)}
+
+
+@dataclass
+class DetectionResult:
+    """One frame's heads, diagnostic counts and per-stage times (ms).
+
+    ``error`` names the bad-input reason when the frame was refused (then ``heads`` is empty).
+    ``canopy_cover`` is the vegetation fraction of the frame (closed canopy when high).
+    """
+
+    heads: list[Head] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    times_ms: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+    canopy_cover: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """False when the frame was refused as bad input."""
+        return self.error is None
+
+
+class _RateLimitedWarner:
+    """Counts bad inputs per reason; logs the first one, then at most one per interval."""
+
+    def __init__(self, interval_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.interval_s = interval_s
+        self.clock = clock
+        self.counts: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def warn(self, reason: str, detail: str) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        now = self.clock()
+        last = self._last.get(reason)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[reason] = self._suppressed.get(reason, 0) + 1
+            return
+        extra = self._suppressed.pop(reason, 0)
+        more = f" ({extra} more since the last warning)" if extra else ""
+        LOG.warning("lettuce detector: %s: %s; frame skipped (%d so far)%s", reason, detail,
+                    self.counts[reason], more)
+        self._last[reason] = now
+
+
+@dataclass(frozen=True)
+class _Blob:
+    u: float  # work-scale pixel centre
+    v: float
+    area: float  # work-scale px
+    circularity: float
+    solidity: float
+    ring: float
+    touches_border: bool
+
+
+class LettuceDetector:
+    """Detects lettuce heads in camera frames; see the module docstring for the pipeline.
+
+    ``camera_model`` must describe the frames passed to ``detect`` (same size); use
+    ``CameraModel.scaled`` for resized images.
+    """
+
+    def __init__(self, params: DetectorParams | None = None,
+                 camera_model: CameraModel | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.params = params or DetectorParams()
+        self.params.check()
+        self.camera = camera_model or CameraModel()
+        self._warner = _RateLimitedWarner(self.params.warn_interval_s, clock)
+        w, h = self.camera.size
+        centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
+        gsd = float(self.camera.metres_per_pixel(centre, self.params.plane_height_m)[0])
+        if not math.isfinite(gsd) or gsd <= 0.0:
+            raise ParamError("camera: the image centre does not look at the ground plane")
+        self._gsd_centre = gsd
+
+    @property
+    def bad_input_counts(self) -> dict[str, int]:
+        """How many frames were refused, per reason."""
+        return dict(self._warner.counts)
+
+    # -- input checks -------------------------------------------------------------------
+
+    def _validate(self, image: object, encoding: str) -> tuple[np.ndarray | None, str, str]:
+        """(BGR uint8 image or None, reason, detail)."""
+        if encoding not in ENCODINGS:
+            return None, "encoding", (f"encoding {encoding!r} not supported (use one of "
+                                      f"{', '.join(ENCODINGS)})")
+        if not isinstance(image, np.ndarray):
+            return None, "type", f"expected a numpy array, got {type(image).__name__}"
+        if image.size == 0:
+            return None, "empty", "empty image"
+        if image.dtype != np.uint8:
+            if np.issubdtype(image.dtype, np.floating) and np.isnan(image).any():
+                return None, "nan", "image contains NaN"
+            return None, "dtype", f"{encoding} needs uint8 pixels, got {image.dtype}"
+        channels, rgb_first = ENCODINGS[encoding]
+        if image.ndim != 3 or image.shape[2] != channels:
+            return None, "shape", f"{encoding} needs shape (h, w, {channels}), got {image.shape}"
+        w, h = self.camera.size
+        if image.shape[1] != w or image.shape[0] != h:
+            return None, "size", (f"image is {image.shape[1]}x{image.shape[0]} px, the camera "
+                                  f"model is {w}x{h} (scale it with CameraModel.scaled)")
+        if channels == 4:
+            image = image[:, :, :3]
+        if rgb_first:
+            image = image[:, :, ::-1]
+        return np.ascontiguousarray(image), "", ""
+
+    def _exposure_problem(self, small: np.ndarray) -> tuple[str, str]:
+        p = self.params
+        mean = float(small.mean())
+        if mean < p.black_level:
+            return "black", f"mean intensity {mean:.1f} < {p.black_level}"
+        sat = float(np.mean(small.min(axis=2) >= 250))
+        if sat > p.saturated_fraction:
+            return "saturated", f"{100 * sat:.0f}% of pixels saturated"
+        return "", ""
+
+    # -- main entry ---------------------------------------------------------------------
+
+    def detect(self, image: np.ndarray, encoding: str = "bgr8") -> DetectionResult:
+        """Detect heads in one frame (``encoding`` as in sensor_msgs/Image). Never raises."""
+        t0 = time.perf_counter()
+        try:
+            bgr, reason, detail = self._validate(image, encoding)
+            if bgr is None:
+                return self._refuse(reason, detail, t0)
+            return self._detect(bgr, t0)
+        except Exception as exc:  # noqa: BLE001 - the contract: never raise out of detect
+            return self._refuse("internal", f"{type(exc).__name__}: {exc}", t0)
+
+    def _refuse(self, reason: str, detail: str, t0: float) -> DetectionResult:
+        self._warner.warn(reason, detail)
+        return DetectionResult(error=reason, counts={"heads": 0},
+                               times_ms={"total": 1e3 * (time.perf_counter() - t0)})
+
+    def _detect(self, bgr: np.ndarray, t0: float) -> DetectionResult:
+        p = self.params
+        times: dict[str, float] = {}
+        counts: dict[str, int] = {}
+
+        def lap(name: str, start: float) -> float:
+            now = time.perf_counter()
+            times[name] = 1e3 * (now - start)
+            return now
+
+        t = lap("validate", t0)
+        h, w = bgr.shape[:2]
+        scale = min(1.0, p.work_width_px / w)
+        sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
+        small = bgr if (sw, sh) == (w, h) else cv2.resize(bgr, (sw, sh),
+                                                          interpolation=cv2.INTER_AREA)
+        sx, sy = w / sw, h / sh
+        t = lap("resize", t)
+        reason, detail = self._exposure_problem(small)
+        if reason:
+            return self._refuse(reason, detail, t0)
+
+        veg = self._vegetation(small)
+        cover = float(np.count_nonzero(veg)) / veg.size
+        counts["vegetation_px"] = int(np.count_nonzero(veg))
+        t = lap("vegetation", t)
+
+        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
+        ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
+        ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
+        balls = self._ball_mask(small, veg, ball_r_min)
+        t = lap("ball_mask", t)
+
+        blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
+        t = lap("split", t)
+
+        heads: list[tuple[float, float, float, float]] = []  # u, v (work px), radius px, conf
+        for b in blobs:
+            conf = self._ball_confidence(b, ball_r_min, ball_r_max, counts)
+            if conf >= p.min_confidence:
+                heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
+        counts["balls"] = len(heads)
+        if p.rosette_fallback:
+            heads += self._rosettes(veg, heads, gsd, counts)
+        t = lap("measure", t)
+
+        out = self._project(heads, sx, sy)
+        counts["heads"] = len(out)
+        lap("project", t)
+        times["total"] = 1e3 * (time.perf_counter() - t0)
+        return DetectionResult(out, counts, times, None, cover)
+
+    # -- stages -------------------------------------------------------------------------
+
+    def _vegetation(self, small: np.ndarray) -> np.ndarray:
+        p = self.params
+        exg = excess_green(small)
+        thr = threshold_clamped(exg, -0.5, 1.0, p.vegetation_threshold_min,
+                                p.vegetation_threshold_max)
+        mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
+        return open_close(mask, 1, 1)
+
+    def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float) -> np.ndarray:
+        """Pale (r/g), smooth, green-enough pixels; Otsu on r/g inside the vegetation."""
+        p = self.params
+        f = small.astype(np.float32)
+        b, g, r = f[:, :, 0], f[:, :, 1], f[:, :, 2]
+        pale = r / (g + np.float32(8.0))
+        near_veg = cv2.dilate(veg, disk(max(2, int(r_min_px))))
+        thr = threshold_clamped(pale, 0.2, 1.4, p.pale_threshold_min, p.pale_threshold_max,
+                                near_veg)
+        gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        smooth = local_contrast(gray, 2) < np.float32(p.texture_max)
+        cand = (pale > thr) & (pale < np.float32(p.pale_ratio_max)) & (g > b) & smooth
+        mask = np.where(cand & (near_veg > 0), np.uint8(255), np.uint8(0))
+        k = max(1, round(0.25 * r_min_px))
+        mask = open_close(mask, k, 1)
+        return fill_holes(mask)
+
+    def _split_and_measure(self, mask: np.ndarray, veg: np.ndarray, r_min_px: float,
+                           counts: dict[str, int]) -> list[_Blob]:
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        counts["ball_candidates"] = n - 1
+        min_area = 0.5 * math.pi * r_min_px * r_min_px
+        blobs: list[_Blob] = []
+        h, w = mask.shape
+        for i in range(1, n):
+            x, y, bw, bh, area = (int(v) for v in stats[i])
+            if area < min_area:
+                counts["rejected_small"] = counts.get("rejected_small", 0) + 1
+                continue
+            pad = 2
+            x0, y0 = max(0, x - pad), max(0, y - pad)
+            x1, y1 = min(w, x + bw + pad), min(h, y + bh + pad)
+            comp = np.where(labels[y0:y1, x0:x1] == i, np.uint8(255), np.uint8(0))
+            for part in self._split(comp, r_min_px, counts):
+                blob = self._measure(part, veg, x0, y0)
+                if blob is not None:
+                    blobs.append(blob)
+        return blobs
+
+    def _split(self, comp: np.ndarray, r_min_px: float,
+               counts: dict[str, int]) -> list[np.ndarray]:
+        """Split a component at distance-transform peaks (watershed); one part if one peak."""
+        dist = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+        peak_min = 0.6 * r_min_px
+        kernel = disk(max(2, int(0.7 * r_min_px)))
+        peaks = (dist >= cv2.dilate(dist, kernel) - 1e-3) & (dist > peak_min)
+        npk, markers = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
+        if npk <= 2:
+            return [comp]
+        counts["split"] = counts.get("split", 0) + 1
+        markers = markers.astype(np.int32) + 1  # peaks 2..npk, everything else 1
+        markers[(comp > 0) & ~peaks] = 0  # to be flooded
+        relief = np.clip(255.0 - 8.0 * dist, 0.0, 255.0).astype(np.uint8)
+        cv2.watershed(cv2.merge((relief, relief, relief)), markers)
+        parts = []
+        for lab in range(2, npk + 1):
+            part = np.where((markers == lab) & (comp > 0), np.uint8(255), np.uint8(0))
+            if np.count_nonzero(part):
+                parts.append(part)
+        return parts or [comp]
+
+    def _measure(self, part: np.ndarray, veg: np.ndarray, x0: int, y0: int) -> _Blob | None:
+        """Moments, shape and context of one part (a crop whose top-left is x0, y0 in the
+        work-scale image; ``veg`` is the whole work-scale vegetation mask)."""
+        m = cv2.moments(part, binaryImage=True)
+        if m["m00"] <= 0:
+            return None
+        area = m["m00"]
+        cu, cv_ = m["m10"] / area + x0, m["m01"] / area + y0
+        contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cnt = max(contours, key=cv2.contourArea)
+        perim = cv2.arcLength(cnt, True)
+        hull = cv2.contourArea(cv2.convexHull(cnt))
+        # pixel-contour perimeters overestimate a circle's by ~5-10 %; 1.08 compensates
+        circ = min(1.0, 1.08 * 4.0 * math.pi * area / (perim * perim)) if perim > 0 else 0.0
+        solidity = min(1.0, area / hull) if hull > 0 else 0.0
+        ring = self._ring_fraction(veg, cu, cv_, math.sqrt(area / math.pi))
+        bx, by, bw, bh = cv2.boundingRect(cnt)
+        h, w = veg.shape
+        margin = self.params.border_margin_px
+        border = (bx + x0 <= margin or by + y0 <= margin or bx + x0 + bw >= w - margin
+                  or by + y0 + bh >= h - margin)
+        return _Blob(cu, cv_, area, circ, solidity, ring, border)
+
+    @staticmethod
+    def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
+        """Vegetation fraction on a circle of radius 1.3 r around (cu, cv_), work-scale px;
+        points outside the image are ignored."""
+        a = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
+        us = np.round(cu + 1.3 * r * np.cos(a)).astype(int)
+        vs = np.round(cv_ + 1.3 * r * np.sin(a)).astype(int)
+        hh, ww = veg.shape
+        ok = (us >= 0) & (us < ww) & (vs >= 0) & (vs < hh)
+        if not ok.any():
+            return 0.0
+        return float(np.mean(veg[vs[ok], us[ok]] > 0))
+
+    def _ball_confidence(self, b: _Blob, r_min: float, r_max: float,
+                         counts: dict[str, int]) -> float:
+        p = self.params
+        r = math.sqrt(b.area / math.pi)
+
+        def reject(kind: str) -> float:
+            counts[kind] = counts.get(kind, 0) + 1
+            return 0.0
+
+        if b.touches_border:
+            return reject("rejected_border")
+        if r < r_min or r > r_max:
+            return reject("rejected_size")
+        if b.circularity < p.min_circularity or b.solidity < p.min_solidity:
+            return reject("rejected_shape")
+        if b.ring < p.min_leaf_ring:
+            return reject("rejected_context")
+        shape = min(1.0, (b.circularity - p.min_circularity) / max(1e-6, 1 - p.min_circularity)
+                    * 0.5 + 0.5)
+        ring = min(1.0, 0.5 + 0.5 * (b.ring - p.min_leaf_ring) / max(1e-6, 1 - p.min_leaf_ring))
+        return float(shape * ring)
+
+    def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
+                  gsd: float, counts: dict[str, int]) -> list[tuple[float, float, float, float]]:
+        """Head-sized round vegetation blobs holding no ball: centre of their largest
+        inscribed disc region (distance-transform peaks, split by watershed)."""
+        p = self.params
+        r_min = 0.5 * p.head_diameter_min_m / gsd
+        r_max = 0.5 * p.head_diameter_max_m / gsd
+        opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+        out: list[tuple[float, float, float, float]] = []
+        h, w = veg.shape
+        for i in range(1, n):
+            x, y, bw, bh, area = (int(v) for v in stats[i])
+            if area < 0.6 * math.pi * r_min * r_min:
+                continue
+            if bw > 0.9 * w and bh > 0.9 * h:
+                continue  # closed canopy: no blob boundary to trust
+            if any(x <= u <= x + bw and y <= v <= y + bh for u, v, _, _ in balls):
+                continue
+            comp = np.where(labels[y:y + bh, x:x + bw] == i, np.uint8(255), np.uint8(0))
+            for part in self._split(comp, 0.6 * r_min, counts):
+                blob = self._measure(part, veg, x, y)
+                if blob is None or blob.touches_border:
+                    continue
+                r = math.sqrt(blob.area / math.pi)
+                if not 0.8 * r_min <= r <= 1.2 * r_max or blob.solidity < 0.7:
+                    continue
+                conf = 0.5 * min(1.0, blob.solidity)
+                if conf >= p.min_confidence:
+                    out.append((blob.u, blob.v, r * 0.5 * (p.ball_fraction_min
+                                                          + p.ball_fraction_max), conf))
+                    counts["rosettes"] = counts.get("rosettes", 0) + 1
+        return out
+
+    def _project(self, heads: list[tuple[float, float, float, float]], sx: float,
+                 sy: float) -> list[Head]:
+        if not heads:
+            return []
+        arr = np.array(heads, dtype=float)
+        uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
+        z = self.params.plane_height_m
+        ground = self.camera.pixel_to_ground(uv, z)
+        gsd = self.camera.metres_per_pixel(uv, z)
+        out = []
+        for k in range(len(arr)):
+            if not np.all(np.isfinite(ground[k])):
+                continue
+            out.append(Head(float(uv[k, 0]), float(uv[k, 1]), float(ground[k, 0]),
+                            float(ground[k, 1]), float(arr[k, 2] * math.sqrt(sx * sy) * gsd[k]),
+                            float(arr[k, 3])))
+        return out
+
+
+CONFIG_GROUPS: dict[str, type] = {**CAMERA_GROUPS, "detector": DetectorParams}
+"""Every parameter group of ``config/camera.yaml`` (prefix -> dataclass)."""
+
+
+def detector_params_from_flat(flat: Mapping[str, Any], source: str = "") -> DetectorParams:
+    """DetectorParams from flat dotted names (``detector.work_width_px`` ...); ParamError names
+    the key and range of an invalid value."""
+    return build(DetectorParams, flat, "detector", source)
+
+
+def load_camera_config(path: str | Path | None = None,
+                       node_name: str = NODE_NAME) -> tuple[CameraModel, DetectorParams]:
+    """Read and validate ``config/camera.yaml`` (default: the package's) and return the camera
+    model and detector parameters. Unknown keys and out-of-range values raise ParamError."""
+    path = Path(path) if path is not None else config_dir() / "camera.yaml"
+    flat = load_params_file(path, node_name)
+    check_known(flat, CONFIG_GROUPS, str(path))
+    camera = camera_model_from_flat(flat, str(path), path.parent)
+    return camera, detector_params_from_flat(flat, str(path))

@@ -1,0 +1,118 @@
+"""Vegetation segmentation: excess green, Otsu thresholds, morphology, colour features.
+
+All index images are float32 and computed in a signed/float type: ``2g - r - b`` on uint8 data
+wraps around (a strongly green pixel, 2 * 200 = 400 -> 144, turns dark), so every value is
+clipped to its range *before* any cast to uint8. Images are BGR uint8 (OpenCV order).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def split_float(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The B, G, R planes of a BGR uint8 image as float32 arrays (0..255)."""
+    f = image_bgr.astype(np.float32)
+    return f[:, :, 0], f[:, :, 1], f[:, :, 2]
+
+
+def excess_green(image_bgr: np.ndarray, normalized: bool = True,
+                 dark_offset: float = 24.0) -> np.ndarray:
+    """Excess green per pixel, float32.
+
+    ``normalized=False``: ExG = 2g - r - b in [-510, 510] (intensity units).
+    ``normalized=True``: (2g - r - b) / (r + g + b + dark_offset), about [-1, 2]; dividing by
+    the brightness makes it independent of exposure, and ``dark_offset`` (intensity units)
+    damps the noise of near-black pixels.
+    """
+    b, g, r = split_float(image_bgr)
+    exg = 2.0 * g - r - b
+    if not normalized:
+        return exg
+    return exg / (r + g + b + np.float32(dark_offset))
+
+
+def to_uint8(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Map float ``values`` linearly from [lo, hi] to [0, 255], clipping *before* the cast."""
+    scaled = (values - np.float32(lo)) * np.float32(255.0 / (hi - lo))
+    return np.clip(scaled, 0.0, 255.0).astype(np.uint8)
+
+
+def otsu_level(values_u8: np.ndarray, mask: np.ndarray | None = None) -> int:
+    """Otsu's threshold (0..255) of a uint8 image, optionally over the pixels where ``mask``.
+
+    Returns 0 when there are fewer than two distinct values.
+    """
+    data = values_u8 if mask is None else values_u8[mask.astype(bool)]
+    if data.size == 0:
+        return 0
+    hist = np.bincount(data.reshape(-1), minlength=256).astype(np.float64)
+    total = hist.sum()
+    levels = np.arange(256, dtype=np.float64)
+    w0 = np.cumsum(hist)
+    m0 = np.cumsum(hist * levels)
+    w1 = total - w0
+    mean_all = m0[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mean_all * w0 - m0 * total) ** 2 / (w0 * w1)
+    between[~np.isfinite(between)] = -1.0
+    if between.max() <= 0.0:
+        return 0
+    return int(np.argmax(between))
+
+
+def threshold_clamped(values: np.ndarray, lo: float, hi: float, t_min: float, t_max: float,
+                      mask: np.ndarray | None = None) -> float:
+    """Otsu's threshold of float ``values`` mapped from [lo, hi], clamped to [t_min, t_max]."""
+    level = otsu_level(to_uint8(values, lo, hi), mask)
+    t = lo + (level + 0.5) * (hi - lo) / 255.0
+    return float(min(max(t, t_min), t_max))
+
+
+def disk(radius_px: int) -> np.ndarray:
+    """An elliptical structuring element of the given radius (pixels)."""
+    r = max(int(radius_px), 0)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def open_close(mask: np.ndarray, open_px: int, close_px: int) -> np.ndarray:
+    """Morphological opening (removes specks thinner than 2*open_px) then closing (fills gaps
+    narrower than 2*close_px) of a uint8 0/255 mask; radii in pixels."""
+    out = mask
+    if open_px > 0:
+        out = cv2.morphologyEx(out, cv2.MORPH_OPEN, disk(open_px))
+    if close_px > 0:
+        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, disk(close_px))
+    return out
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Fill the background regions of a uint8 0/255 mask that do not reach the image border."""
+    h, w = mask.shape
+    padded = np.zeros((h + 2, w + 2), np.uint8)
+    padded[1:-1, 1:-1] = mask
+    flood = padded.copy()
+    cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 255)
+    holes = cv2.bitwise_not(flood)[1:-1, 1:-1]
+    return cv2.bitwise_or(mask, holes)
+
+
+def vegetation_mask(image_bgr: np.ndarray, t_min: float = 0.06, t_max: float = 0.16,
+                    open_px: int = 1, close_px: int = 1) -> tuple[np.ndarray, float]:
+    """Plants versus soil: normalized ExG > Otsu threshold (clamped to [t_min, t_max]),
+    then opening and closing (radii in pixels). Returns (uint8 0/255 mask, threshold)."""
+    exg = excess_green(image_bgr)
+    t = threshold_clamped(exg, -0.5, 1.0, t_min, t_max)
+    mask = np.where(exg > t, np.uint8(255), np.uint8(0))
+    return open_close(mask, open_px, close_px), t
+
+
+def local_contrast(gray: np.ndarray, radius_px: int) -> np.ndarray:
+    """Local standard deviation divided by local mean (unitless) in a square window of
+    side 2*radius_px+1 pixels: low on smooth surfaces, high on textured leaves."""
+    k = (2 * radius_px + 1, 2 * radius_px + 1)
+    mean = cv2.blur(gray, k)
+    mean_sq = cv2.blur(gray * gray, k)
+    var = np.maximum(mean_sq - mean * mean, 0.0)
+    return np.sqrt(var) / (mean + np.float32(8.0))

@@ -1,0 +1,179 @@
+"""``lettuce-harvester detect IMAGE... [--camera FILE] [--out DIR] [--json]``.
+
+Runs the head detector on ordinary JPEG/PNG files. An image of another size than the
+calibration is handled by scaling the intrinsics (valid when the photo is the calibrated
+camera's full frame resized, i.e. the same aspect ratio); a different aspect ratio is refused
+with a message, because the ground positions would be wrong. ``--camera`` takes either a
+params file in the ``config/camera.yaml`` layout or a bare calibration file (OpenCV
+``%YAML:1.0`` or ROS camera_info YAML; the mounting then keeps its defaults).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from ..params import ParamError, config_dir
+from ..perception.camera_model import NODE_NAME, CameraModel, load_calibration
+from ..perception.detector import (
+    DetectionResult,
+    DetectorParams,
+    LettuceDetector,
+    load_camera_config,
+)
+
+ASPECT_TOLERANCE = 0.02
+"""Largest relative aspect-ratio difference accepted when scaling the intrinsics."""
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``detect`` subcommand to an argparse subparsers object (sets ``func=run``)."""
+    p = subparsers.add_parser(
+        "detect", help="detect lettuce heads in images",
+        description="Detect lettuce heads in JPEG/PNG images and report each head's pixel "
+        "centre (u, v), ground position in the vehicle frame (x right, y forward, m), "
+        "head-ball radius (m) and confidence.")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
+    p.add_argument("--camera", metavar="FILE",
+                   help="camera params file (config/camera.yaml layout) or a calibration file "
+                   "(OpenCV %%YAML:1.0 / ROS camera_info); default: the package's camera.yaml")
+    p.add_argument("--out", metavar="DIR", help="write <name>_heads.png overlays into DIR")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per image (JSON lines) instead of a table")
+    p.set_defaults(func=run)
+    return p
+
+
+def load_camera(path: str | None) -> tuple[CameraModel, DetectorParams]:
+    """Camera model and detector parameters from ``--camera`` (see the module docstring)."""
+    if path is None:
+        default = config_dir() / "camera.yaml"
+        if default.is_file():
+            return load_camera_config(default)
+        return CameraModel(), DetectorParams()
+    file = Path(path)
+    try:
+        text = file.read_text(errors="replace")
+    except OSError as exc:
+        raise ParamError(f"{file}: cannot read: {exc.strerror}") from None
+    if not text.lstrip().startswith("%YAML"):
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ParamError(f"{file}: not valid YAML: {exc}") from None
+        if isinstance(doc, dict) and any(k in doc for k in (NODE_NAME, "/" + NODE_NAME, "/**")):
+            return load_camera_config(file)
+    return CameraModel(intrinsics=load_calibration(file)), DetectorParams()
+
+
+def camera_for(base: CameraModel, width: int, height: int) -> tuple[CameraModel | None, str]:
+    """The camera model for an image of ``width`` x ``height`` px, and a note (or an error
+    message when the aspect ratio differs from the calibration's)."""
+    bw, bh = base.size
+    if (width, height) == (bw, bh):
+        return base, ""
+    ratio = (width / height) / (bw / bh)
+    if abs(ratio - 1.0) > ASPECT_TOLERANCE:
+        return None, (f"image is {width}x{height} px (aspect {width / height:.3f}) but the "
+                      f"calibration is {bw}x{bh} (aspect {bw / bh:.3f}); cannot tell where a "
+                      "crop sits on the sensor, so ground positions would be wrong: pass "
+                      "--camera with a calibration for this image size")
+    return base.scaled(width, height), f"intrinsics scaled from {bw}x{bh}"
+
+
+def overlay(image: np.ndarray, result: DetectionResult, camera: CameraModel) -> np.ndarray:
+    """A copy of ``image`` with each head's ball circle, centre and label drawn on it."""
+    out = image.copy()
+    scale = max(1, round(image.shape[1] / 640))
+    for h in result.heads:
+        gsd = float(camera.metres_per_pixel(np.array([[h.u, h.v]]))[0])
+        r_px = max(3, round(h.radius / gsd)) if gsd > 0 else 10
+        c = (round(h.u), round(h.v))
+        cv2.circle(out, c, r_px, (255, 0, 255), 2 * scale, cv2.LINE_AA)
+        cv2.drawMarker(out, c, (0, 0, 255), cv2.MARKER_CROSS, 12 * scale, 2 * scale)
+        label = f"{h.x:+.3f},{h.y:.3f} m  {h.confidence:.2f}"
+        cv2.putText(out, label, (c[0] + r_px // 2, c[1] - r_px // 2), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45 * scale, (255, 255, 255), scale, cv2.LINE_AA)
+    return out
+
+
+def detect_file(path: str, base: CameraModel, params: DetectorParams,
+                cache: dict[tuple[int, int], LettuceDetector]) -> tuple[dict[str, Any],
+                                                                        np.ndarray | None,
+                                                                        DetectionResult | None,
+                                                                        CameraModel | None]:
+    """Detect heads in one file: (JSON record, image, result, camera used)."""
+    record: dict[str, Any] = {"image": path, "heads": [], "error": None}
+    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    if image is None:
+        record["error"] = "cannot read the file as an image"
+        return record, None, None, None
+    h, w = image.shape[:2]
+    record.update(width=w, height=h)
+    camera, note = camera_for(base, w, h)
+    if camera is None:
+        record["error"] = note
+        return record, image, None, None
+    if note:
+        record["note"] = note
+    det = cache.get((w, h))
+    if det is None:
+        det = cache[(w, h)] = LettuceDetector(params, camera)
+    result = det.detect(image, "bgr8")
+    record["heads"] = [hd.to_dict() for hd in result.heads]
+    record["counts"] = result.counts
+    record["times_ms"] = {k: round(v, 3) for k, v in result.times_ms.items()}
+    if result.error is not None:
+        record["error"] = f"frame refused: {result.error}"
+    return record, image, result, camera
+
+
+def _print_table(record: dict[str, Any]) -> None:
+    if record["error"]:
+        print(f"{record['image']}: ERROR {record['error']}")
+        return
+    note = f" ({record['note']})" if record.get("note") else ""
+    print(f"{record['image']}: {len(record['heads'])} head(s){note}")
+    if record["heads"]:
+        print(f"  {'u px':>8} {'v px':>8} {'x m':>8} {'y m':>8} {'radius m':>9} {'conf':>5}")
+    for hd in record["heads"]:
+        print(f"  {hd['u']:8.1f} {hd['v']:8.1f} {hd['x']:8.3f} {hd['y']:8.3f} "
+              f"{hd['radius']:9.3f} {hd['confidence']:5.2f}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the subcommand: 0 when every image was processed, 1 when any failed, 2 on a bad
+    camera file."""
+    try:
+        base, params = load_camera(args.camera)
+    except ParamError as exc:
+        print(f"detect: {exc}", file=sys.stderr)
+        return 2
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    cache: dict[tuple[int, int], LettuceDetector] = {}
+    status = 0
+    for path in args.images:
+        record, image, result, camera = detect_file(path, base, params, cache)
+        if record["error"]:
+            status = 1
+            if not args.json:
+                print(f"detect: {path}: {record['error']}", file=sys.stderr)
+        if args.json:
+            print(json.dumps(record))
+        else:
+            _print_table(record)
+        if out_dir is not None and image is not None and result is not None and camera:
+            target = out_dir / f"{Path(path).stem}_heads.png"
+            if not cv2.imwrite(str(target), overlay(image, result, camera)):
+                print(f"detect: cannot write {target}", file=sys.stderr)
+                status = 1
+    return status

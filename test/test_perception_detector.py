@@ -1,0 +1,225 @@
+"""Head detector: finds rendered heads on open soil and under a closed canopy, splits
+touching balls, ignores weeds and debris, survives bad frames with counted, rate-limited
+warnings, and config/camera.yaml matches the dataclass defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from lettuce_harvester.control.geometry import CameraWindow, Pose, VehicleGeometry
+from lettuce_harvester.params import ParamError, config_dir, to_flat
+from lettuce_harvester.perception.camera_model import CameraModel
+from lettuce_harvester.perception.detector import (
+    DetectorParams,
+    LettuceDetector,
+    load_camera_config,
+)
+from lettuce_harvester.perception.segmentation import excess_green, to_uint8
+from lettuce_harvester.sim.camera_render import RenderConditions, SceneRenderer
+from lettuce_harvester.sim.field import Field
+
+ROW = np.column_stack((np.array([0.01, -0.02, 0.015, 0.0, -0.01, 0.02, 0.0]),
+                       np.array([1.0, 1.3, 1.62, 1.93, 2.25, 2.57, 2.88])))
+WEEDS = np.array([[0.12, 1.15], [-0.1, 1.45], [0.05, 1.78], [-0.06, 2.1]])
+
+
+@pytest.fixture(scope="module")
+def young() -> SceneRenderer:
+    return SceneRenderer(Field(lettuce=ROW, weeds=WEEDS), seed=11, style="young")
+
+
+@pytest.fixture(scope="module")
+def mature() -> SceneRenderer:
+    return SceneRenderer(Field(lettuce=ROW, weeds=WEEDS), seed=12, style="mature")
+
+
+def _match(frame, heads, tol_m: float = 0.010) -> tuple[int, int, int]:
+    """(required heads found, required heads missed, detections in the window matching
+    nothing) with ``tol_m`` metres tolerance."""
+    gt = frame.truth.heads_vehicle[frame.truth.in_window]
+    det = np.array([[h.x, h.y] for h in heads]).reshape(-1, 2)
+    in_win = CameraWindow().contains(det, VehicleGeometry())
+    found = sum(1 for g in gt if len(det) and np.min(np.hypot(*(det - g).T)) < tol_m)
+    allgt = frame.truth.heads_vehicle
+    spurious = sum(1 for d, w in zip(det, in_win, strict=True)
+                   if w and (len(allgt) == 0 or np.min(np.hypot(*(allgt - d).T)) > 0.03))
+    return found, len(gt) - found, spurious
+
+
+@pytest.mark.parametrize("style", ["young", "mature"])
+@pytest.mark.parametrize("cond", [
+    RenderConditions(),
+    RenderConditions(illumination=0.5, noise_sigma=5.0, blur_px=4),
+    RenderConditions(illumination=1.5, shadow=0.5, shadow_seed=3, noise_sigma=3.0),
+])
+def test_finds_every_head_in_the_window(style: str, cond: RenderConditions,
+                                        request: pytest.FixtureRequest) -> None:
+    """Along the row, every head whose centre is in the paper's window is found within 10 mm
+    and nothing else is reported there, on open soil and under a closed canopy, at 0.5x and
+    1.5x exposure, with shadow, noise and motion blur."""
+    renderer: SceneRenderer = request.getfixturevalue(style)
+    det = LettuceDetector()
+    total = 0
+    for k, y in enumerate(np.arange(0.15, 1.75, 0.16)):
+        frame = renderer.render(Pose(0.0, float(y), 0.02 * np.sin(k)), cond, k)
+        found, missed, spurious = _match(frame, det.detect(frame.image).heads)
+        assert missed == 0 and spurious == 0, (style, y, found, missed, spurious)
+        total += found
+    assert total >= 12
+
+
+def test_closed_canopy_covers_the_frame(mature: SceneRenderer) -> None:
+    """The mature frames really are closed canopy (most pixels vegetation), so the previous
+    test exercises heads inside continuous leaf cover."""
+    frame = mature.render(Pose(0.0, 0.8, 0.0))
+    res = LettuceDetector().detect(frame.image)
+    assert res.canopy_cover > 0.6 and len(res.heads) >= 1
+
+
+def _disc_image(centres: list[tuple[int, int]], radius: int) -> np.ndarray:
+    img = np.full((480, 640, 3), (40, 120, 50), np.uint8)  # leaf-green background (BGR)
+    rng = np.random.default_rng(0)
+    img = np.clip(img + rng.normal(0, 14, img.shape), 0, 255).astype(np.uint8)  # leaf texture
+    for c in centres:
+        cv2.circle(img, c, radius, (120, 212, 180), -1, cv2.LINE_AA)
+    return img
+
+
+def test_touching_balls_are_split() -> None:
+    """Two pale balls that touch (one blob) are split into two heads at their centres."""
+    img = _disc_image([(270, 240), (370, 240)], 52)
+    heads = LettuceDetector().detect(img).heads
+    us = sorted(h.u for h in heads)
+    assert len(us) == 2
+    assert us[0] == pytest.approx(270, abs=3) and us[1] == pytest.approx(370, abs=3)
+
+
+def test_small_pale_blobs_and_thin_lines_are_not_heads() -> None:
+    """Pale things of the wrong size or shape (a 2 cm blob, a midrib-like line, an elongated
+    ellipse) are rejected; a proper ball next to them is kept."""
+    img = _disc_image([(320, 240)], 45)
+    cv2.circle(img, (100, 100), 6, (120, 212, 180), -1)
+    cv2.line(img, (400, 60), (600, 90), (120, 212, 180), 3)
+    cv2.ellipse(img, (150, 380), (70, 18), 20, 0, 360, (120, 212, 180), -1)
+    res = LettuceDetector().detect(img)
+    assert [(round(h.u), round(h.v)) for h in res.heads] == [(320, 240)]
+
+
+def test_weeds_only_frame_has_no_heads() -> None:
+    """A frame with weeds, stones and straw but no lettuce reports nothing."""
+    fld = Field(lettuce=np.array([[0.0, 5.0]]),
+                weeds=np.array([[0.05, 1.1], [-0.1, 1.2], [0.0, 1.3], [0.15, 1.0]]))
+    r = SceneRenderer(fld, seed=3, style="young", weeds_per_m2=40.0)
+    for k in range(3):
+        frame = r.render(Pose(0.0, 0.1 * k, 0.0), RenderConditions(noise_sigma=4), k)
+        assert LettuceDetector().detect(frame.image).heads == []
+
+
+def test_ground_position_uses_camera_model(young: SceneRenderer) -> None:
+    """(x, y) is the camera model's projection of (u, v), and radius is in metres."""
+    frame = young.render(Pose(0.0, 0.3, 0.0))
+    res = LettuceDetector().detect(frame.image)
+    cam = CameraModel()
+    for h in res.heads:
+        assert cam.pixel_to_ground(np.array([[h.u, h.v]]))[0] == pytest.approx([h.x, h.y])
+        assert 0.02 < h.radius < 0.11 and 0.0 < h.confidence <= 1.0
+    assert set(res.times_ms) >= {"vegetation", "ball_mask", "split", "measure", "total"}
+
+
+def test_uint8_wraparound_is_avoided() -> None:
+    """ExG of pure strong green is large and positive, and maps to 255, not a wrapped value."""
+    img = np.array([[[0, 250, 0], [0, 0, 0], [255, 255, 255]]], np.uint8)
+    raw = excess_green(img, normalized=False)
+    assert raw[0, 0] == 500.0 and raw[0, 2] == 0.0
+    assert to_uint8(raw, 0.0, 255.0)[0, 0] == 255
+    assert excess_green(img)[0, 0] > 1.5
+
+
+BAD_FRAMES = {
+    "black": (np.zeros((480, 640, 3), np.uint8), "bgr8"),
+    "saturated": (np.full((480, 640, 3), 255, np.uint8), "bgr8"),
+    "nan": (np.full((480, 640, 3), np.nan, np.float32), "bgr8"),
+    "dtype": (np.zeros((480, 640, 3), np.uint16), "bgr8"),
+    "empty": (np.zeros((0, 0, 3), np.uint8), "bgr8"),
+    "size": (np.full((240, 320, 3), 90, np.uint8), "bgr8"),
+    "shape": (np.full((480, 640), 90, np.uint8), "bgr8"),
+    "encoding": (np.full((480, 640, 3), 90, np.uint8), "yuv422"),
+    "type": ("not an image", "bgr8"),
+}
+
+
+@pytest.mark.parametrize("reason", sorted(BAD_FRAMES))
+def test_bad_input_gives_no_heads_and_no_exception(reason: str) -> None:
+    """Each kind of bad frame returns no heads and names its reason; nothing is raised."""
+    det = LettuceDetector()
+    image, encoding = BAD_FRAMES[reason]
+    res = det.detect(image, encoding)  # type: ignore[arg-type]
+    assert res.heads == [] and res.error == reason and not res.ok
+    assert det.bad_input_counts == {reason: 1}
+
+
+def test_bad_input_warnings_are_counted_and_rate_limited(caplog: pytest.LogCaptureFixture
+                                                         ) -> None:
+    """100 black frames inside one interval log one warning; after the interval the next
+    warning reports how many were suppressed."""
+    now = [0.0]
+    det = LettuceDetector(DetectorParams(warn_interval_s=5.0), clock=lambda: now[0])
+    black = np.zeros((480, 640, 3), np.uint8)
+    with caplog.at_level(logging.WARNING, logger="lettuce_harvester.perception.detector"):
+        for _ in range(100):
+            det.detect(black)
+        assert len(caplog.records) == 1
+        now[0] = 6.0
+        det.detect(black)
+    assert len(caplog.records) == 2
+    assert "99 more" in caplog.records[1].getMessage()
+    assert det.bad_input_counts == {"black": 101}
+
+
+def test_rgb_and_bgra_encodings_agree(young: SceneRenderer) -> None:
+    """rgb8 and bgra8 frames of the same scene give the same heads as bgr8."""
+    frame = young.render(Pose(0.0, 0.3, 0.0))
+    det = LettuceDetector()
+    ref = det.detect(frame.image).heads
+    rgb = det.detect(np.ascontiguousarray(frame.image[:, :, ::-1]), "rgb8").heads
+    bgra = det.detect(cv2.cvtColor(frame.image, cv2.COLOR_BGR2BGRA), "bgra8").heads
+    assert ref and ref == rgb == bgra
+
+
+def test_config_file_equals_dataclass_defaults() -> None:
+    """config/camera.yaml holds exactly the dataclass defaults (so they cannot drift)."""
+    path = config_dir() / "camera.yaml"
+    camera, params = load_camera_config(path)
+    assert camera == CameraModel()
+    assert params == DetectorParams()
+    doc = yaml.safe_load(path.read_text())["camera_node"]["ros__parameters"]
+    expected = {"intrinsics": to_flat(CameraModel().intrinsics),
+                "mounting": to_flat(CameraModel().mounting),
+                "detector": to_flat(DetectorParams())}
+    assert doc == expected
+
+
+def test_invalid_config_names_key_and_range(tmp_path: Path) -> None:
+    """An out-of-range or unknown detector key is a ParamError naming the key (and range)."""
+    cfg = tmp_path / "camera.yaml"
+    cfg.write_text("camera_node:\n  ros__parameters:\n    detector:\n      min_circularity: 2\n")
+    with pytest.raises(ParamError, match=r"detector.min_circularity.*\[0.0, 1.0\]"):
+        load_camera_config(cfg)
+    cfg.write_text("camera_node:\n  ros__parameters:\n    detector:\n      bogus: 1\n")
+    with pytest.raises(ParamError, match="bogus"):
+        load_camera_config(cfg)
+    with pytest.raises(ParamError, match="head_diameter"):
+        DetectorParams(head_diameter_min_m=0.4, head_diameter_max_m=0.2).check()
+
+
+def test_params_are_frozen_dataclasses() -> None:
+    """DetectorParams is immutable: a running detector's thresholds cannot change under it."""
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        DetectorParams().min_confidence = 0.0  # type: ignore[misc]

@@ -30,7 +30,7 @@ class MpcParams:
                            0.0, 1e6, length=2)
     s_f: list[float] = param([1.0, 0.1], "S_f = diag(sf1, sf2): terminal weight (eq. 33)",
                              0.0, 1e6, length=2)
-    switch_penalty: float = param(0.3, "lambda: cost per unit |mu2[k] - mu2[k-1]|, including "
+    switch_penalty: float = param(0.2, "lambda: cost per unit |mu2[k] - mu2[k-1]|, including "
                                   "the change from the input applied now; 0 = the paper's cost",
                                   0.0, 1e6)
     solver: str = param("sphere", "discrete solver: exact sphere decoder, the paper's "

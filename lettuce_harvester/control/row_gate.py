@@ -2,7 +2,7 @@
 never becomes a waypoint the harvester steers through.
 
 Confirmed tracks are decided in order along the row. Each is compared with the row predicted
-by the heads accepted before it (a least-squares line through the last ``history`` of them; with
+by the heads accepted before it (a ridge-regularised line through the last ``history`` of them; with
 one head, a line through it along the row axis; with none, the line through the harvest unit
 tip): within ``gate_m`` (``initial_gate_m`` before the first head) it is accepted for good,
 otherwise it is rejected for now and looked at again next step. Two heads closer than
@@ -23,23 +23,27 @@ from ..perception.tracking import Track
 
 @dataclass(frozen=True)
 class RowGateParams:
-    gate_m: float = param(0.08, "max lateral distance of a new head from the fitted row, m",
+    gate_m: float = param(0.10, "max lateral distance of a new head from the fitted row, m",
                           0.001, 1.0)
-    initial_gate_m: float = param(0.10, "max lateral distance of the first head from the "
+    initial_gate_m: float = param(0.12, "max lateral distance of the first head from the "
                                   "harvest unit tip's line, m", 0.001, 1.0)
     history: int = param(6, "accepted heads the row line is fitted to", 2, 100)
     min_spacing_m: float = param(0.12, "heads closer than this along the row are one too many, "
                                  "m", 0.0, 5.0)
+    slope_prior_m2: float = param(0.5, "ridge weight pulling the fitted row direction towards "
+                                  "the y axis (a few jittered heads say little about it), m^2",
+                                  0.0, 100.0)
 
 
-def fit_row(points: np.ndarray) -> tuple[float, float] | None:
-    """Least-squares row line x = a + s * y through (n, 2) points; None for fewer than 2 or a
-    degenerate spread along y."""
+def fit_row(points: np.ndarray, slope_prior_m2: float = 0.0) -> tuple[float, float] | None:
+    """Row line x = a + s * y through (n, 2) points by ridge-regularised least squares:
+    min sum (x - a - s y)^2 + slope_prior_m2 * s^2. None for fewer than 2 points or no spread
+    along y (and no prior)."""
     if len(points) < 2:
         return None
     y, x = points[:, 1], points[:, 0]
     ym = y.mean()
-    var = float(((y - ym) ** 2).sum())
+    var = float(((y - ym) ** 2).sum()) + slope_prior_m2
     if var < 1e-6:
         return None
     s = float(((y - ym) * (x - x.mean())).sum() / var)
@@ -67,13 +71,13 @@ class RowGate:
     def row_line(self) -> tuple[float, float] | None:
         """The current row fit x = a + s * y over the last ``history`` accepted heads."""
         pts = self.history_points()
-        return fit_row(pts[-self.params.history:])
+        return fit_row(pts[-self.params.history:], self.params.slope_prior_m2)
 
     def _predict(self, y: float, tip_x: float) -> tuple[float, float]:
         p = self.params
         pts = self.history_points()
         pts = pts[pts[:, 1] < y][-p.history:]
-        line = fit_row(pts)
+        line = fit_row(pts, p.slope_prior_m2)
         if line is not None:
             return line[0] + line[1] * y, p.gate_m
         if len(pts):
@@ -83,21 +87,22 @@ class RowGate:
     def select(self, confirmed: list[Track], tip_x: float) -> list[Track]:
         """The accepted heads among ``confirmed`` (sorted by y); updates the gate's state."""
         p = self.params
-        out: list[Track] = []
-        for t in sorted(confirmed, key=lambda t: t.y):
+        ordered = sorted(confirmed, key=lambda t: t.y)
+        out = [t for t in ordered if t.id in self._accepted]
+        for t in out:
+            self._accepted[t.id] = (t.x, t.y)
+        for t in ordered:
             if t.id in self._accepted:
-                self._accepted[t.id] = (t.x, t.y)
-                out.append(t)
                 continue
             x_pred, gate = self._predict(t.y, tip_x)
-            residual = abs(t.x - x_pred)
-            clash = [o for o in out if abs(o.y - t.y) < p.min_spacing_m]
-            if residual <= gate and not clash:
+            clash = any(abs(o.y - t.y) < p.min_spacing_m for o in out)
+            if abs(t.x - x_pred) <= gate and not clash:
                 self._accepted[t.id] = (t.x, t.y)
                 self._rejected_ids.discard(t.id)
                 out.append(t)
             else:
                 self._rejected_ids.add(t.id)
+        out.sort(key=lambda t: t.y)
         self._trim()
         return out
 

@@ -10,6 +10,7 @@ out of view are kept until the harvest unit tip has passed them by ``drop_behind
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -115,8 +116,29 @@ class HeadTracker:
                                     float(field_pts[di, 1]), 1, 0, stamp_s, stamp_s,
                                     confirmed=p.confirm_hits <= 1))
                 self._next_id += 1
-        self.tracks = [t for t in tracks if t.misses < (
-            p.max_misses_confirmed if t.confirmed else p.max_misses)]
+        self.tracks = self._merge_duplicates([t for t in tracks if t.misses < (
+            p.max_misses_confirmed if t.confirmed else p.max_misses)])
+
+    def _merge_duplicates(self, tracks: list[Track]) -> list[Track]:
+        """Two tracks closer than the association gate are one head seen twice (a spurious
+        blob next to it split the detections): fold the younger into the older, hit-weighted."""
+        r = self.params.assoc_radius_m
+        out: list[Track] = []
+        for t in sorted(tracks, key=lambda t: t.id):
+            for o in out:
+                if abs(o.x - t.x) <= r and abs(o.y - t.y) <= r and math.hypot(
+                        o.x - t.x, o.y - t.y) <= r:
+                    n = o.hits + t.hits
+                    o.x = (o.x * o.hits + t.x * t.hits) / n
+                    o.y = (o.y * o.hits + t.y * t.hits) / n
+                    o.hits = n
+                    o.misses = min(o.misses, t.misses)
+                    o.last_seen_s = max(o.last_seen_s, t.last_seen_s)
+                    o.confirmed = o.confirmed or t.confirmed or n >= self.params.confirm_hits
+                    break
+            else:
+                out.append(t)
+        return out
 
     def drop_behind(self, tip_y_vehicle: Callable[[np.ndarray], np.ndarray]) -> list[Track]:
         """Remove tracks the tip has passed: ``tip_y_vehicle(points_field)`` gives each point's

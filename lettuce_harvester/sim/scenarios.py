@@ -40,11 +40,11 @@ def _row(name: str, seed: int, jitter_m: float = 0.0, n: int = 20,
     keep = np.ones(n, dtype=bool)
     keep[list(gaps)] = False
     weed_pts = np.zeros((0, 2))
-    if weeds:  # one weed between each pair of heads, 12-18 cm off the row, either side
+    if weeds:  # one weed between each pair of heads, 15-20 cm off the row, either side
         wy = y[:-1] + 0.5 * SPACING + rng.uniform(-0.05, 0.05, n - 1)
         side = rng.choice((-1.0, 1.0), n - 1)
         wx = ROW_X + (shape(wy) if shape is not None else 0.0) + side * rng.uniform(
-            0.12, 0.18, n - 1)
+            0.15, 0.20, n - 1)
         weed_pts = np.column_stack((wx, wy))
     start_x = float(x[0]) if jitter_m == 0.0 else ROW_X + (
         float(shape(np.array([0.0]))[0]) if shape is not None else 0.0)

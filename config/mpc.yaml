@@ -1,0 +1,40 @@
+# MPC controller node parameters; also read by `lettuce-harvester simulate --params`.
+# Every value is range-checked at load (`lettuce-harvester params` lists ranges and meanings).
+# Defaults are the paper's (Sec. 4.1, Table 2) plus the tuned switching penalty.
+mpc_controller:
+  ros__parameters:
+    vehicle:
+      track_gauge_m: 1.35        # D_t, m
+      harvest_offset_m: 0.93     # D_h: vehicle centre to harvest unit tip, m
+      harvest_width_m: 0.05      # b_h, m
+      v_on_mps: 0.06             # crawler speed when on, m/s
+    window:                      # camera ground coverage ahead of the tip
+      length_m: 0.42             # l_c, m
+      width_m: 0.3               # b_c, m
+      offset_m: 0.0              # tip to the window's near edge, m
+    mpc:
+      policy: mpc                # mpc | onoff (paper law 1) | onoff-deadband (law 2)
+      control_period_s: 0.04     # Delta t, s
+      horizon_s: 13.0            # T, s
+      horizon_steps: 13          # N_tau
+      q: [15.0, 10.0]            # Q = diag (eq. 34)
+      s_f: [1.0, 0.1]            # S_f = diag (eq. 33)
+      switch_penalty: 0.2        # lambda per unit |d mu2|; 0 = the paper's cost
+      solver: sphere             # sphere (exact) | neighbourhood (paper) | enumeration
+      time_budget_s: 0.02        # per solve, s
+      max_nodes: 200000          # sphere decoder node budget per solve
+      actuator_delay_s: 0.0      # command-to-track latency to predict over, s
+      max_blind_distance_m: 1.5  # travel with no head in view before STOP, m
+    tracking:
+      assoc_radius_m: 0.06
+      confirm_hits: 5
+      max_misses: 3
+      max_misses_confirmed: 50
+      smoothing_window: 50
+      drop_behind_m: 0.1
+    row_gate:
+      gate_m: 0.1                # max distance of a new head from the fitted row, m
+      initial_gate_m: 0.12       # ... of the first head from the tip's line, m
+      history: 6
+      min_spacing_m: 0.12
+      slope_prior_m2: 0.5

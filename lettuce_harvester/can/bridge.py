@@ -163,6 +163,7 @@ class CanBridge:
             self.log.report(f"command_refused_{parsed}", now_s,
                             f"refused track command {command!r} (stamp {stamp_s!r}); keeping "
                             f"{self.output.name}")
+            self.tick(now_s)
             return False
         self.requested = parsed
         self.requested_at_s = now_s
@@ -217,7 +218,9 @@ class CanBridge:
 
     def next_deadline_s(self) -> float | None:
         """The next time ``tick`` has something to do (cyclic frame, timeouts, reconnect)."""
-        times = [self._next_cyclic_s, self.bus.deadline_s(), self._dwell_until_s]
+        if not self.bus.up:
+            return self.bus.deadline_s()
+        times = [self._next_cyclic_s, self._dwell_until_s]
         if self.requested is not None and self.mode == Mode.DRIVE:
             times.append(self.watchdog.deadline_s())
         if self.status_at_s is not None and not self._status_stale:

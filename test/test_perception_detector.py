@@ -21,7 +21,7 @@ from lettuce_harvester.perception.detector import (
     LettuceDetector,
     load_camera_config,
 )
-from lettuce_harvester.perception.segmentation import excess_green, to_uint8
+from lettuce_harvester.perception.segmentation import excess_green, to_uint8, vegetation_mask
 from lettuce_harvester.sim.camera_render import RenderConditions, SceneRenderer
 from lettuce_harvester.sim.field import Field
 
@@ -75,12 +75,18 @@ def test_finds_every_head_in_the_window(style: str, cond: RenderConditions,
     assert total >= 12
 
 
-def test_closed_canopy_covers_the_frame(mature: SceneRenderer) -> None:
-    """The mature frames really are closed canopy (most pixels vegetation), so the previous
-    test exercises heads inside continuous leaf cover."""
-    frame = mature.render(Pose(0.0, 0.8, 0.0))
-    res = LettuceDetector().detect(frame.image)
-    assert res.canopy_cover > 0.6 and len(res.heads) >= 1
+def test_closed_canopy_covers_the_bed(mature: SceneRenderer, young: SceneRenderer) -> None:
+    """The mature frames really are closed canopy: the bed (|x| < 0.16 m) is > 90 %
+    vegetation, one continuous blob, against < 60 % for young heads on open soil, so the
+    previous test exercises heads inside continuous leaf cover."""
+    pose = Pose(0.0, 0.8, 0.0)
+    bed = slice(220, 420)  # u columns of |x| < 0.16 m
+    m_mask, _ = vegetation_mask(mature.render(pose).image)
+    y_mask, _ = vegetation_mask(young.render(pose).image)
+    assert np.mean(m_mask[:, bed] > 0) > 0.9
+    assert np.mean(y_mask[:, bed] > 0) < 0.6
+    n, _ = cv2.connectedComponents(np.ascontiguousarray(m_mask[:, bed]))
+    assert n - 1 <= 2  # background label excluded; the canopy is (almost) one blob
 
 
 def _disc_image(centres: list[tuple[int, int]], radius: int) -> np.ndarray:

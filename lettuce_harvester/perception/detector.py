@@ -37,9 +37,9 @@ from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_fr
 from .segmentation import (
     disk,
     excess_green,
-    fill_holes,
     local_contrast,
     open_close,
+    split_float,
     threshold_clamped,
 )
 
@@ -235,10 +235,11 @@ class LettuceDetector:
 
     def _exposure_problem(self, small: np.ndarray) -> tuple[str, str]:
         p = self.params
-        mean = float(small.mean())
+        mean = float(np.mean(cv2.mean(small)[:3]))
         if mean < p.black_level:
             return "black", f"mean intensity {mean:.1f} < {p.black_level}"
-        sat = float(np.mean(small.min(axis=2) >= 250))
+        saturated = cv2.inRange(small, (250, 250, 250), (255, 255, 255))
+        sat = cv2.countNonZero(saturated) / saturated.size
         if sat > p.saturated_fraction:
             return "saturated", f"{100 * sat:.0f}% of pixels saturated"
         return "", ""
@@ -282,6 +283,7 @@ class LettuceDetector:
         reason, detail = self._exposure_problem(small)
         if reason:
             return self._refuse(reason, detail, t0)
+        t = lap("exposure", t)
 
         veg = self._vegetation(small)
         cover = float(np.count_nonzero(veg)) / veg.size
@@ -326,72 +328,144 @@ class LettuceDetector:
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float) -> np.ndarray:
         """Pale (r/g), smooth, green-enough pixels; Otsu on r/g inside the vegetation."""
         p = self.params
-        f = small.astype(np.float32)
-        b, g, r = f[:, :, 0], f[:, :, 1], f[:, :, 2]
-        pale = r / (g + np.float32(8.0))
+        b, g, r = split_float(small)
+        pale = cv2.divide(r, g + np.float32(8.0))
         near_veg = cv2.dilate(veg, disk(max(2, int(r_min_px))))
+        plant = (veg > 0) & (pale < np.float32(p.pale_ratio_max))
         thr = threshold_clamped(pale, 0.2, 1.4, p.pale_threshold_min, p.pale_threshold_max,
-                                near_veg)
+                                plant)
         gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
         smooth = local_contrast(gray, 2) < np.float32(p.texture_max)
         cand = (pale > thr) & (pale < np.float32(p.pale_ratio_max)) & (g > b) & smooth
         mask = np.where(cand & (near_veg > 0), np.uint8(255), np.uint8(0))
         k = max(1, round(0.25 * r_min_px))
-        mask = open_close(mask, k, 1)
-        return fill_holes(mask)
+        return open_close(mask, k, 1)
+
+    @staticmethod
+    def _components(mask: np.ndarray, pad: int = 2
+                    ) -> list[tuple[int, int, np.ndarray, float, tuple[int, int, int, int]]]:
+        """Outer contours of a uint8 mask as filled crops (holes filled): a list of
+        (x0, y0, crop, contour area px, bounding box x, y, w, h), work-scale pixels."""
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        h, w = mask.shape
+        out = []
+        for cnt in contours:
+            x, y, bw, bh = cv2.boundingRect(cnt)
+            x0, y0 = max(0, x - pad), max(0, y - pad)
+            x1, y1 = min(w, x + bw + pad), min(h, y + bh + pad)
+            crop = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            cv2.drawContours(crop, [cnt], -1, 255, -1, offset=(-x0, -y0))
+            out.append((x0, y0, crop, float(cv2.contourArea(cnt)), (x, y, bw, bh)))
+        return out
 
     def _split_and_measure(self, mask: np.ndarray, veg: np.ndarray, r_min_px: float,
                            counts: dict[str, int]) -> list[_Blob]:
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        counts["ball_candidates"] = n - 1
         min_area = 0.5 * math.pi * r_min_px * r_min_px
         blobs: list[_Blob] = []
-        h, w = mask.shape
-        for i in range(1, n):
-            x, y, bw, bh, area = (int(v) for v in stats[i])
-            if area < min_area:
+        comps = [c for c in self._components(mask) if c[3] >= 0.3 * min_area]
+        counts["ball_candidates"] = len(comps)
+        for x0, y0, comp, _area, _box in comps:
+            if cv2.countNonZero(comp) < min_area:
                 counts["rejected_small"] = counts.get("rejected_small", 0) + 1
                 continue
-            pad = 2
-            x0, y0 = max(0, x - pad), max(0, y - pad)
-            x1, y1 = min(w, x + bw + pad), min(h, y + bh + pad)
-            comp = np.where(labels[y0:y1, x0:x1] == i, np.uint8(255), np.uint8(0))
-            for part in self._split(comp, r_min_px, counts):
-                blob = self._measure(part, veg, x0, y0)
+            for part, fit in self._split(comp, r_min_px, counts):
+                blob = self._measure(part, veg, x0, y0, fit)
                 if blob is not None:
                     blobs.append(blob)
         return blobs
 
-    def _split(self, comp: np.ndarray, r_min_px: float,
-               counts: dict[str, int]) -> list[np.ndarray]:
-        """Split a component at distance-transform peaks (watershed); one part if one peak."""
-        dist = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
-        peak_min = 0.6 * r_min_px
+    @staticmethod
+    def _peaks(dist: np.ndarray, r_min_px: float) -> list[tuple[float, float, float]]:
+        """Distance-transform maxima (u, v, radius px) deeper than 0.6 r_min; two maxima whose
+        connecting ridge stays above 85 % of the smaller radius are one (an elongated blob,
+        not two touching discs)."""
         kernel = disk(max(2, int(0.7 * r_min_px)))
-        peaks = (dist >= cv2.dilate(dist, kernel) - 1e-3) & (dist > peak_min)
-        npk, markers = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
-        if npk <= 2:
-            return [comp]
-        counts["split"] = counts.get("split", 0) + 1
-        markers = markers.astype(np.int32) + 1  # peaks 2..npk, everything else 1
-        markers[(comp > 0) & ~peaks] = 0  # to be flooded
-        relief = np.clip(255.0 - 8.0 * dist, 0.0, 255.0).astype(np.uint8)
-        cv2.watershed(cv2.merge((relief, relief, relief)), markers)
-        parts = []
-        for lab in range(2, npk + 1):
-            part = np.where((markers == lab) & (comp > 0), np.uint8(255), np.uint8(0))
-            if np.count_nonzero(part):
-                parts.append(part)
-        return parts or [comp]
+        peaks = (dist >= cv2.dilate(dist, kernel) - 1e-3) & (dist > 0.6 * r_min_px)
+        npk, labels = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
+        found = []
+        for k in range(1, npk):
+            ys, xs = np.nonzero(labels == k)
+            found.append((float(xs.mean()), float(ys.mean()), float(dist[ys, xs].max())))
+        found.sort(key=lambda p: -p[2])
+        kept: list[tuple[float, float, float]] = []
+        for u, v, r in found:
+            merged = False
+            for ku, kv, kr in kept:
+                t = np.linspace(0.0, 1.0, 16)
+                su = np.round(ku + t * (u - ku)).astype(int)
+                sv = np.round(kv + t * (v - kv)).astype(int)
+                if float(dist[sv, su].min()) > 0.85 * min(r, kr):
+                    merged = True
+                    break
+            if not merged:
+                kept.append((u, v, r))
+        return kept
 
-    def _measure(self, part: np.ndarray, veg: np.ndarray, x0: int, y0: int) -> _Blob | None:
+    @staticmethod
+    def _fit_circle(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float] | None:
+        """Least-squares (Kasa) circle through points, one outlier-trimming pass:
+        (u, v, radius) in the points' pixel units, or None if ill-posed."""
+        if len(xs) < 12:
+            return None
+        x, y = xs.astype(float), ys.astype(float)
+        keep = np.ones(len(x), bool)
+        sol = None
+        for _ in range(2):
+            a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
+            rhs = x[keep] ** 2 + y[keep] ** 2
+            sol, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+            cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
+            r2 = sol[2] + cu * cu + cv_ * cv_
+            if r2 <= 0:
+                return None
+            res = np.abs(np.hypot(x - cu, y - cv_) - math.sqrt(r2))
+            keep = res <= max(1.0, 2.5 * float(np.median(res)))
+            if keep.sum() < 12:
+                return None
+        return cu, cv_, math.sqrt(r2)
+
+    def _split(self, comp: np.ndarray, r_min_px: float, counts: dict[str, int]
+               ) -> list[tuple[np.ndarray, tuple[float, float, float] | None]]:
+        """Split touching discs at distance-transform peaks.
+
+        Each pixel goes to the peak whose inscribed disc it lies deepest in (max of
+        r_i - |p - c_i|: the watershed of the distance transform for unions of discs). A split
+        part's centre and radius come from a circle fit to its share of the outer boundary, so
+        the cut does not bias it. Returns [(part mask, (u, v, r) or None)].
+        """
+        dist = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+        peaks = self._peaks(dist, r_min_px)
+        if len(peaks) <= 1:
+            return [(comp, None)]
+        counts["split"] = counts.get("split", 0) + 1
+        ys, xs = np.nonzero(comp)
+        pk = np.array(peaks)
+        depth = pk[:, 2:3] - np.hypot(xs[None, :] - pk[:, 0:1], ys[None, :] - pk[:, 1:2])
+        owner = np.argmax(depth, axis=0)
+        edge = comp > cv2.erode(comp, disk(1))
+        parts: list[tuple[np.ndarray, tuple[float, float, float] | None]] = []
+        for i in range(len(peaks)):
+            sel = owner == i
+            part = np.zeros_like(comp)
+            part[ys[sel], xs[sel]] = 255
+            on_edge = edge[ys[sel], xs[sel]]
+            fit = self._fit_circle(xs[sel][on_edge], ys[sel][on_edge])
+            parts.append((part, fit))
+        return parts
+
+    def _measure(self, part: np.ndarray, veg: np.ndarray, x0: int, y0: int,
+                 fit: tuple[float, float, float] | None = None) -> _Blob | None:
         """Moments, shape and context of one part (a crop whose top-left is x0, y0 in the
-        work-scale image; ``veg`` is the whole work-scale vegetation mask)."""
+        work-scale image; ``veg`` is the whole work-scale vegetation mask). ``fit`` (u, v, r
+        in crop pixels) replaces the moment centre and area of a part cut off a larger blob."""
         m = cv2.moments(part, binaryImage=True)
         if m["m00"] <= 0:
             return None
         area = m["m00"]
         cu, cv_ = m["m10"] / area + x0, m["m01"] / area + y0
+        if fit is not None:
+            cu, cv_ = fit[0] + x0, fit[1] + y0
+            area = math.pi * fit[2] * fit[2]
         contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cnt = max(contours, key=cv2.contourArea)
         perim = cv2.arcLength(cnt, True)
@@ -450,20 +524,17 @@ class LettuceDetector:
         r_min = 0.5 * p.head_diameter_min_m / gsd
         r_max = 0.5 * p.head_diameter_max_m / gsd
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
         out: list[tuple[float, float, float, float]] = []
         h, w = veg.shape
-        for i in range(1, n):
-            x, y, bw, bh, area = (int(v) for v in stats[i])
+        for x, y, comp, area, (bx, by, bw, bh) in self._components(opened, pad=0):
             if area < 0.6 * math.pi * r_min * r_min:
                 continue
             if bw > 0.9 * w and bh > 0.9 * h:
                 continue  # closed canopy: no blob boundary to trust
-            if any(x <= u <= x + bw and y <= v <= y + bh for u, v, _, _ in balls):
+            if any(bx <= u <= bx + bw and by <= v <= by + bh for u, v, _, _ in balls):
                 continue
-            comp = np.where(labels[y:y + bh, x:x + bw] == i, np.uint8(255), np.uint8(0))
-            for part in self._split(comp, 0.6 * r_min, counts):
-                blob = self._measure(part, veg, x, y)
+            for part, fit in self._split(comp, 0.6 * r_min, counts):
+                blob = self._measure(part, veg, x, y, fit)
                 if blob is None or blob.touches_border:
                     continue
                 r = math.sqrt(blob.area / math.pi)

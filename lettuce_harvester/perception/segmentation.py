@@ -12,9 +12,9 @@ import numpy as np
 
 
 def split_float(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The B, G, R planes of a BGR uint8 image as float32 arrays (0..255)."""
-    f = image_bgr.astype(np.float32)
-    return f[:, :, 0], f[:, :, 1], f[:, :, 2]
+    """The B, G, R planes of a BGR uint8 image as contiguous float32 arrays (0..255)."""
+    b, g, r = cv2.split(image_bgr)
+    return b.astype(np.float32), g.astype(np.float32), r.astype(np.float32)
 
 
 def excess_green(image_bgr: np.ndarray, normalized: bool = True,
@@ -26,11 +26,12 @@ def excess_green(image_bgr: np.ndarray, normalized: bool = True,
     the brightness makes it independent of exposure, and ``dark_offset`` (intensity units)
     damps the noise of near-black pixels.
     """
-    b, g, r = split_float(image_bgr)
-    exg = 2.0 * g - r - b
+    f = image_bgr.astype(np.float32)
+    exg = cv2.transform(f, np.array([[-1.0, 2.0, -1.0]], np.float32))
     if not normalized:
         return exg
-    return exg / (r + g + b + np.float32(dark_offset))
+    total = cv2.transform(f, np.array([[1.0, 1.0, 1.0, dark_offset]], np.float32))
+    return cv2.divide(exg, total)
 
 
 def to_uint8(values: np.ndarray, lo: float, hi: float) -> np.ndarray:

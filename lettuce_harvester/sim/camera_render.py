@@ -318,7 +318,7 @@ def _noise_tile(rng: np.random.Generator, size: int, sigma_px: float) -> np.ndar
     """Periodic Gaussian noise (size x size, float32, unit std) smoothed over ``sigma_px``."""
     n = rng.standard_normal((size, size)).astype(np.float32)
     if sigma_px > 0:
-        pad = min(size - 1, int(math.ceil(4 * sigma_px)))
+        pad = min(size - 1, math.ceil(4 * sigma_px))
         big = cv2.GaussianBlur(np.pad(n, pad, mode="wrap"), (0, 0), sigma_px)
         n = np.ascontiguousarray(big[pad:pad + size, pad:pad + size])
         n -= n.mean()

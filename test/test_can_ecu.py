@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import uuid
 
 import can
@@ -112,7 +113,7 @@ def test_status_is_cyclic_and_on_change() -> None:
     for k in range(1, 30):
         ecu2.tick(k * 0.04)
         counters.extend(s.counter for s in _statuses(tester2))
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:], strict=False))
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
 
 
 def test_ecu_watchdog_when_the_bridge_dies_and_recovery() -> None:

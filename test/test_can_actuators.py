@@ -29,12 +29,13 @@ def _commands(seed: int, n: int, with_stop: bool = True) -> list[TrackCommand]:
 
 def _drive(act: Actuators, commands: list[TrackCommand], t0: float = 0.0,
            dt: float = DT) -> list[list[tuple[float, TrackCommand]]]:
-    """The simulator's pattern: send at the step start, then ask for the step's segments."""
+    """The simulator's pattern (sim/closed_loop.py): t = k * dt, send, segments(t, t + dt);
+    t + dt and (k + 1) * dt differ by ulps, which must not create slivers."""
     out = []
     for k, cmd in enumerate(commands):
         t = t0 + k * dt
         act.send(t, cmd)
-        out.append(act.segments(t, t0 + (k + 1) * dt))
+        out.append(act.segments(t, t + dt))
     return out
 
 

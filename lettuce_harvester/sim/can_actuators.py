@@ -30,6 +30,9 @@ from ..control.commands import TrackCommand
 
 log = logging.getLogger(__name__)
 
+#: Times closer than this are one instant (``t + dt`` and ``(k + 1) * dt`` differ by ulps), s.
+SAME_INSTANT_S = 1e-9
+
 
 class CanActuators:
     """The simulated vehicle's tracks behind the CAN bridge and the ECU emulator."""
@@ -76,9 +79,9 @@ class CanActuators:
         self._ecu_log.extend(new)
         out: list[tuple[float, TrackCommand]] = []
         t = t0_s
-        while self._ecu_log and self._ecu_log[0][0] <= t1_s:
+        while self._ecu_log and self._ecu_log[0][0] <= t1_s + SAME_INSTANT_S:
             t_eff, cmd = self._ecu_log.popleft()
-            if t_eff > t:
+            if t_eff > t + SAME_INSTANT_S:
                 out.append((t_eff - t, self._current))
                 t = t_eff
             self._current = cmd

@@ -12,7 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 from ..control.commands import TrackCommand
 from .bridge import CanBridge
@@ -35,7 +35,7 @@ class RealTimeRunner:
         self.last_loop_error = ""
 
     # ------------------------------------------------------------------ life cycle
-    def start(self) -> Self:
+    def start(self) -> RealTimeRunner:  # noqa: PYI034 - typing.Self needs 3.11
         """Start the thread (opens the bus and sends the first STOP at once)."""
         if self._thread is not None:
             return self
@@ -57,7 +57,7 @@ class RealTimeRunner:
         with self._cond:
             self.bridge.shutdown(self.clock())
 
-    def __enter__(self) -> Self:
+    def __enter__(self) -> RealTimeRunner:  # noqa: PYI034 - typing.Self needs 3.11
         return self.start()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,

@@ -35,7 +35,7 @@ class RealTimeRunner:
         self.last_loop_error = ""
 
     # ------------------------------------------------------------------ life cycle
-    def start(self) -> RealTimeRunner:  # noqa: PYI034 - typing.Self needs 3.11
+    def start(self) -> RealTimeRunner:
         """Start the thread (opens the bus and sends the first STOP at once)."""
         if self._thread is not None:
             return self

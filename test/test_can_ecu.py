@@ -7,9 +7,17 @@ import uuid
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lettuce_harvester.can.bridge import CanBridge
-from lettuce_harvester.can.config import BridgeConfig, BusParams, EcuConfig, EcuParams
+from lettuce_harvester.can.config import (
+    BridgeConfig,
+    BridgeParams,
+    BusParams,
+    EcuConfig,
+    EcuParams,
+)
 from lettuce_harvester.can.ecu_emulator import EcuEmulator
 from lettuce_harvester.can.protocol import (
     EcuFault,
@@ -19,6 +27,7 @@ from lettuce_harvester.can.protocol import (
     StatusFrame,
 )
 from lettuce_harvester.control.commands import TrackCommand
+from lettuce_harvester.params import ParamError
 
 P = HarvesterProtocol()
 
@@ -166,3 +175,51 @@ def test_stuck_relay_reports_relay_fault_and_bridge_mismatch() -> None:
     assert bridge.mismatch_active
     d = bridge.diagnostics()
     assert d["level"] == 2 and "relay" in d["message"]
+
+
+@settings(max_examples=100, deadline=None)
+@given(frames=st.lists(st.tuples(st.sampled_from([0x120, 0x121, 0x7FF, 0x0]),
+                                 st.binary(max_size=8)), max_size=30))
+def test_random_frames_never_crash_the_ecu_or_move_relays(frames: list[tuple[int, bytes]]
+                                                          ) -> None:
+    """Property: random traffic never raises; the relays move only if some frame passed every
+    check (CRC, DLC, counter, mode) - with random payloads that is almost never."""
+    ecu, tester, _ = _ecu()
+    for k, (fid, data) in enumerate(frames):
+        tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        ecu.tick(0.001 * (k + 1))
+    if ecu.accepted == 0:
+        assert ecu.tracks == TrackCommand.STOP and ecu.transitions == []
+    tester.shutdown()
+    ecu.bus.close()
+
+
+def test_invalid_config_in_code_is_refused_before_any_bus_opens() -> None:
+    """A configuration built in code with a bad value raises ParamError naming it; no bus is
+    opened (nothing can be sent with a half-valid configuration)."""
+    opened: list[BusParams] = []
+
+    def factory(params: BusParams) -> can.BusABC:
+        opened.append(params)
+        raise AssertionError("must not open")
+
+    with pytest.raises(ParamError, match=r"bus\.bitrate"):
+        CanBridge(BridgeConfig(bus=BusParams(interface="virtual", bitrate=123)),
+                  bus_factory=factory)
+    with pytest.raises(ParamError, match=r"bridge\.period_s"):
+        CanBridge(BridgeConfig(bridge=BridgeParams(period_s=-1.0)), bus_factory=factory)
+    with pytest.raises(ParamError, match=r"ecu\.watchdog_timeout_s"):
+        EcuEmulator(EcuConfig(ecu=EcuParams(watchdog_timeout_s=0.0)), bus_factory=factory)
+    assert opened == []
+
+
+def test_own_echo_is_not_foreign_traffic() -> None:
+    """With receive_own_messages, the bridge ignores its own TRACK_CMD echoes."""
+    channel = f"ecu-{uuid.uuid4().hex}"
+    bridge = CanBridge(BridgeConfig(bus=BusParams(interface="virtual", channel=channel,
+                                                  receive_own_messages=True)), protocol=P)
+    bridge.set_command(TrackCommand.LEFT, 0.0)
+    bridge.tick(0.04)  # receives the echo of the frame of 0.0, then sends the cyclic one
+    bridge.tick(0.05)
+    assert bridge.own_echo_frames == 2 and bridge.foreign_command_frames == 0
+    assert bridge.rx_rejected == {}

@@ -49,6 +49,7 @@ from .protocol import (
     Mode,
     Rejected,
     StatusFrame,
+    fault_names,
 )
 from .throttle import ThrottledLog
 from .watchdog import CommandWatchdog, EStopLatch
@@ -97,7 +98,8 @@ class CanBridge:
     def __init__(self, config: BridgeConfig | None = None, bus: BusManager | None = None,
                  protocol: HarvesterProtocol | None = None,
                  bus_factory: BusFactory | None = None) -> None:
-        self.config = config or BridgeConfig()
+        # every value re-checked here too: a config built in code is refused like a bad file
+        self.config = (config or BridgeConfig()).validated("CanBridge")
         p = self.config.bridge
         self.params = p
         self.protocol = protocol or HarvesterProtocol()
@@ -135,6 +137,7 @@ class CanBridge:
         self.status_frames = 0
         self.rx_rejected: dict[str, int] = {}
         self.foreign_command_frames = 0
+        self.own_echo_frames = 0
         self.ecu_fault_frames: dict[str, int] = {
             f.name.lower(): 0 for f in EcuFault if f.name and f != EcuFault.NONE}
         self.mismatch_since_s: float | None = None
@@ -315,6 +318,9 @@ class CanBridge:
             self._next_cyclic_s = now_s + period
 
     def _on_frame(self, msg: can.Message, now_s: float) -> None:
+        if not msg.is_rx:  # our own frame echoed (receive_own_messages)
+            self.own_echo_frames += 1
+            return
         decoded = self.protocol.decode(msg)
         if isinstance(decoded, Rejected):
             self._reject(decoded.reason.value, now_s, decoded.detail)
@@ -334,8 +340,8 @@ class CanBridge:
             if flag != EcuFault.NONE and flag.name and decoded.faults & flag:
                 self.ecu_fault_frames[flag.name.lower()] += 1
         if decoded.faults:
-            self.log.report("ecu_fault", now_s, f"ECU reports {decoded.faults!r} in state "
-                            f"{decoded.state.name}")
+            self.log.report("ecu_fault", now_s, f"ECU reports {fault_names(decoded.faults)} "
+                            f"in state {decoded.state.name}")
 
     def _reject(self, reason: str, now_s: float, detail: str) -> None:
         self.rx_rejected[reason] = self.rx_rejected.get(reason, 0) + 1
@@ -428,7 +434,7 @@ class CanBridge:
             "status_age_s": (now - self.status_at_s) if now is not None
             and self.status_at_s is not None else None,
             "ecu_state": st.state.name if st is not None else "",
-            "ecu_faults": repr(st.faults) if st is not None else "",
+            "ecu_faults": fault_names(st.faults) if st is not None else "",
             "ecu_rejected_frames": st.rejected_frames if st is not None else 0,
             "mismatch_active": self.mismatch_active,
             "mismatch_events": self.mismatch_events,

@@ -15,7 +15,15 @@ from typing import Any
 
 import can
 
-from ..params import ParamError, build, check_known, config_dir, load_params_file, param
+from ..params import (
+    ParamError,
+    build,
+    check_known,
+    config_dir,
+    load_params_file,
+    param,
+    to_flat,
+)
 
 BRIDGE_NODE = "can_bridge"
 ECU_NODE = "ecu_emulator"
@@ -113,6 +121,11 @@ class BridgeConfig:
         return cls(bus=build(BusParams, flat, "bus", source),
                    bridge=build(BridgeParams, flat, "bridge", source))
 
+    def validated(self, source: str = "") -> BridgeConfig:
+        """The same configuration after every range and cross-field check (ParamError)."""
+        return BridgeConfig.from_flat({**to_flat(self.bus, "bus"),
+                                       **to_flat(self.bridge, "bridge")}, source)
+
 
 @dataclasses.dataclass(frozen=True)
 class EcuConfig:
@@ -131,6 +144,11 @@ class EcuConfig:
         bus_flat.update({k: v for k, v in flat.items() if k.startswith("bus.")})
         return cls(bus=build(BusParams, bus_flat, "bus", source),
                    ecu=build(EcuParams, flat, "ecu", source))
+
+    def validated(self, source: str = "") -> EcuConfig:
+        """The same configuration after every range and cross-field check (ParamError)."""
+        return EcuConfig.from_flat({**to_flat(self.bus, "bus"), **to_flat(self.ecu, "ecu")},
+                                   source)
 
 
 def default_config_path() -> Path:

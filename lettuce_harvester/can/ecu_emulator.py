@@ -47,7 +47,7 @@ class EcuEmulator:
     def __init__(self, config: EcuConfig | None = None, bus: BusManager | None = None,
                  protocol: HarvesterProtocol | None = None,
                  bus_factory: BusFactory | None = None) -> None:
-        self.config = config or EcuConfig()
+        self.config = (config or EcuConfig()).validated("EcuEmulator")
         self.params = self.config.ecu
         self.protocol = protocol or HarvesterProtocol()
         self.bus = bus or BusManager(self.config.bus, bus_factory)
@@ -110,6 +110,8 @@ class EcuEmulator:
 
     # ------------------------------------------------------------------ internals
     def _on_frame(self, msg: Any, now_s: float) -> None:
+        if not msg.is_rx:  # our own frame echoed (receive_own_messages)
+            return
         decoded = self.protocol.decode(msg)
         if isinstance(decoded, Rejected):
             self._reject(decoded.reason, now_s, decoded.detail)

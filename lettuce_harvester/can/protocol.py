@@ -67,6 +67,14 @@ class EcuFault(enum.IntFlag):
     RELAY = 32
 
 
+def fault_names(faults: EcuFault) -> str:
+    """``"CRC|DLC"`` for a fault set, ``""`` for none (the same on every Python version)."""
+    return "|".join(f.name for f in _FAULT_ORDER if faults & f)
+
+
+_FAULT_ORDER = (EcuFault.WATCHDOG, EcuFault.CRC, EcuFault.COUNTER, EcuFault.DLC,
+                EcuFault.INCONSISTENT, EcuFault.RELAY)
+
 _FAULT_SIGNALS = {
     EcuFault.WATCHDOG: "Sts_FaultWatchdog",
     EcuFault.CRC: "Sts_FaultCrc",

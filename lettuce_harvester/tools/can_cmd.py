@@ -35,6 +35,7 @@ from ..can.protocol import (
     HarvesterProtocol,
     Rejected,
     StatusFrame,
+    fault_names,
 )
 from ..can.runner import RealTimeRunner
 from ..control.commands import TrackCommand
@@ -164,8 +165,7 @@ class Timeline:
             if self.every or state != self._last_state:
                 if state != self._last_state:
                     s.state_changes += 1
-                faults = "|".join(f.name for f in EcuFault
-                                  if f.name and f != EcuFault.NONE and out.faults & f)
+                faults = fault_names(out.faults)
                 lines.append(f"{head}  STATUS #{out.counter:<2d} tracks {out.tracks.name:8s} "
                              f"ecu {out.state.name}"
                              + (f"  FAULT {faults}" if faults else "")

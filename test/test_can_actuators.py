@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 
 import pytest
@@ -169,3 +170,14 @@ def test_segments_cover_the_span() -> None:
         assert sum(d for d, _ in segs) == pytest.approx(DT)
         assert all(d > 0 for d, _ in segs)
     assert act.faults.dropped > 0 and act.ecu.rejected.get("skipped_counter", 0) > 0
+
+
+def test_min_dwell_spaces_relay_switches() -> None:
+    """With min_dwell_s = 0.2 the emulated relays never change twice within 0.2 s, although the
+    controller changes its command every step."""
+    act = CanActuators(bridge_params=BridgeParams(min_dwell_s=0.2))
+    cycle = [TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT]
+    _drive(act, [cycle[k % 3] for k in range(100)])
+    times = [t for t, _ in act.ecu.transitions]
+    assert len(times) >= 15
+    assert min(b - a for a, b in itertools.pairwise(times)) >= 0.2 - 1e-9

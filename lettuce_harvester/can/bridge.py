@@ -22,9 +22,19 @@ content changes; each frame gets the next alive counter and its CRC.
 
 Minimum dwell (``min_dwell_s`` > 0): a change of the driven command is held until
 ``min_dwell_s`` after the previous change (mechanical relay protection). STOP is never held.
-Effect on tracking: the controller's switch is applied up to ``min_dwell_s`` late, i.e. extra
-input delay and a cap of 1 / min_dwell_s switches per second; a dwell of one period (0.04 s)
-does not change a controller that already switches at most once per period.
+Effect on tracking: the controller's switch is applied up to ``min_dwell_s`` late (extra,
+unmodelled input delay) and the relays switch at most 1 / min_dwell_s times per second.
+Measured with the default MPC through ``CanActuators`` (mean / max |d_lc| in mm):
+
+=========  ===========  ===========  ===========  ===========
+dwell s    0 (off)      0.08         0.2          0.4
+paper      0.9 / 2.2    0.9 / 2.2    1.3 / 2.7    1.6 / 7.6
+s_curve    0.7 / 2.0    0.8 / 2.0    1.6 / 8.2    2.1 / 5.7
+hard       3.2 / 7.5    3.2 / 6.7    4.1 / 7.5    6.1 / 13.0
+=========  ===========  ===========  ===========  ===========
+
+Up to two control periods costs nothing; beyond that the error grows roughly with the dwell,
+so a dwell needed by the relays should also go into the controller's switching penalty.
 """
 
 from __future__ import annotations

@@ -3,6 +3,9 @@
 # On the harvester: interface socketcan, channel can0 (bit rate set with
 #   ip link set can0 up type can bitrate 500000 restart-ms 100).
 # The simulator (CanActuators) overrides bus with interface virtual and a private channel.
+# virtual buses only connect objects inside one process. For separate processes on one machine
+# without vcan use a loopback interface: udp_multicast (built into python-can, needs msgpack;
+# channel e.g. 239.74.163.2) or python-can-remote (interface remote); neither is installed here.
 can_bridge:
   ros__parameters:
     bus:

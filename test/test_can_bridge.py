@@ -11,6 +11,8 @@ from collections import deque
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lettuce_harvester.can.bridge import CanBridge, parse_command
 from lettuce_harvester.can.bus import CAN_ERR_BUSOFF, CAN_ERR_CRTL, BusManager
@@ -405,3 +407,22 @@ def test_real_time_runner_on_virtual_bus() -> None:
     while (m := watcher.recv(0.0)) is not None:
         last = P.decode(m)
     assert last is not None and last.command == TrackCommand.STOP
+
+
+@settings(max_examples=80, deadline=None)
+@given(frames=st.lists(st.tuples(st.sampled_from([0x120, 0x121, 0x7FF]),
+                                 st.binary(max_size=8), st.booleans()), max_size=25))
+def test_random_received_frames_never_crash_the_bridge(frames: list[tuple[int, bytes, bool]]
+                                                       ) -> None:
+    """Property: whatever arrives (garbage, error frames), tick never raises, the commanded
+    output is untouched and diagnostics stay flat scalars."""
+    bridge, factory = _fake_bridge()
+    bridge.set_command(TrackCommand.RIGHT, 0.0)
+    bus = factory.buses[0]
+    for fid, data, err in frames:
+        bus.rx.append(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                  is_error_frame=err and fid != 0x120))
+    bridge.tick(0.01)
+    assert bridge.output == TrackCommand.RIGHT or not bridge.bus.up
+    d = bridge.diagnostics()
+    assert all(v is None or isinstance(v, (bool, int, float, str)) for v in d.values())

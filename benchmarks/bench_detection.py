@@ -64,8 +64,9 @@ class Tally:
 
 
 def score(truth_xy: np.ndarray, required: np.ndarray, det_xy: np.ndarray, claimed: np.ndarray,
-          tally: Tally) -> tuple[int, int]:
-    """Greedy nearest matching within GATE_M; updates ``tally``; returns (misses, false pos.)."""
+          tally: Tally) -> tuple[int, list[int]]:
+    """Greedy nearest matching within GATE_M; updates ``tally``; returns (misses, indices of
+    the false positives)."""
     pairs = []
     for i, g in enumerate(truth_xy):
         for j, d in enumerate(det_xy):
@@ -90,7 +91,7 @@ def score(truth_xy: np.ndarray, required: np.ndarray, det_xy: np.ndarray, claime
     tally.found += found
     tally.claimed += clm
     tally.correct += correct
-    return req - found, clm - correct
+    return req - found, [j for j in range(len(det_xy)) if claimed[j] and j not in det_used]
 
 
 def make_field(rng: np.random.Generator, mature: bool, n: int = 16) -> Field:
@@ -115,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     tallies = {"all": Tally(), "open soil": Tally(), "closed canopy": Tally()}
     det_ms: list[float] = []
     render_ms: list[float] = []
+    tp_conf: list[float] = []
+    fp_conf: list[float] = []
     stages: dict[str, list[float]] = {}
     save = Path(args.save) if args.save else None
     if save:
@@ -144,8 +147,12 @@ def main(argv: list[str] | None = None) -> int:
             required = truth.in_window
             claimed = window.contains(det, geometry)
             sub = tallies["closed canopy" if truth.closed_canopy else "open soil"]
-            miss, fp = score(truth.heads_vehicle, required, det, claimed, tallies["all"])
+            miss, fp_idx = score(truth.heads_vehicle, required, det, claimed, tallies["all"])
             score(truth.heads_vehicle, required, det, claimed, sub)
+            fp = len(fp_idx)
+            conf = np.array([h.confidence for h in res.heads])
+            fp_conf.extend(conf[fp_idx].tolist())
+            tp_conf.extend(np.delete(conf, fp_idx).tolist())
             if save and (miss or fp):
                 out = frame.image.copy()
                 for h in res.heads:
@@ -190,6 +197,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  stage medians, ms: {split}")
     print(f"  p95 detect time {np.percentile(det_ms, 95):.2f} ms; "
           f"median render time {np.median(render_ms):.2f} ms/frame")
+    if fp_conf:
+        print(f"  confidence: false positives median {np.median(fp_conf):.2f} "
+              f"(max {np.max(fp_conf):.2f}); other detections median {np.median(tp_conf):.2f}, "
+              f"5th percentile {np.percentile(tp_conf, 5):.2f}")
     return 0
 
 

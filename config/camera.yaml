@@ -30,17 +30,18 @@ camera_node:
       work_width_px: 320
       vegetation_threshold_min: 0.05
       vegetation_threshold_max: 0.14
-      pale_threshold_min: 0.66
-      pale_threshold_max: 0.8
+      ball_score_min: 0.9
+      ball_score_max: 1.1
+      pale_ratio_min: 0.55
       pale_ratio_max: 1.08
-      texture_max: 0.16
       head_diameter_min_m: 0.15
       head_diameter_max_m: 0.3
       ball_fraction_min: 0.33
       ball_fraction_max: 0.7
-      min_circularity: 0.7
-      min_solidity: 0.88
-      min_leaf_ring: 0.45
+      min_circularity: 0.8
+      min_solidity: 0.85
+      max_elongation: 1.45
+      min_leaf_ring: 0.6
       border_margin_px: 2
       rosette_fallback: true
       min_confidence: 0.3

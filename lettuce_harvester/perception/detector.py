@@ -37,6 +37,7 @@ from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_fr
 from .segmentation import (
     disk,
     excess_green,
+    fill_holes,
     local_contrast,
     open_close,
     split_float,
@@ -47,6 +48,24 @@ LOG = logging.getLogger(__name__)
 
 ENCODINGS = {"bgr8": (3, False), "rgb8": (3, True), "bgra8": (4, False), "rgba8": (4, True)}
 """Accepted sensor_msgs/Image encodings: channel count and whether red comes first."""
+
+
+BALL_SCORE_WEIGHTS = (0.6, -1.0, -0.35)
+"""Weights of r/g, saturation and ln(local contrast + 0.01) in the ball score: a linear
+discriminant between head-ball and wrapper-leaf pixels, fitted on rendered frames (all
+exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves about 0.5."""
+
+
+def ball_score(b: np.ndarray, g: np.ndarray, r: np.ndarray, pale: np.ndarray) -> np.ndarray:
+    """Per-pixel head-ball score from float32 B, G, R planes and ``pale`` = r / (g + 8):
+    paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher."""
+    hi = cv2.max(cv2.max(b, g), r)
+    lo = cv2.min(cv2.min(b, g), r)
+    sat = cv2.divide(hi - lo, hi + np.float32(8.0))
+    gray = cv2.transform(cv2.merge((b, g, r)), np.array([[0.114, 0.587, 0.299]], np.float32))
+    texture = cv2.log(local_contrast(gray, 2) + np.float32(0.01))
+    wp, ws, wt = (np.float32(w) for w in BALL_SCORE_WEIGHTS)
+    return wp * pale + ws * sat + wt * texture
 
 
 @dataclass(frozen=True)
@@ -60,13 +79,13 @@ class DetectorParams:
                                             -0.5, 1.0)
     vegetation_threshold_max: float = param(0.14, "upper clamp of the Otsu threshold on "
                                             "normalized ExG, unitless", -0.5, 1.0)
-    pale_threshold_min: float = param(0.66, "lower clamp of the Otsu threshold on r/g that "
-                                      "separates the pale head ball from leaves", 0.1, 2.0)
-    pale_threshold_max: float = param(0.80, "upper clamp of the r/g ball threshold", 0.1, 2.0)
+    ball_score_min: float = param(0.90, "lower clamp of the Otsu threshold on the ball score "
+                                  "(see BALL_SCORE_WEIGHTS), unitless", -5.0, 5.0)
+    ball_score_max: float = param(1.10, "upper clamp of the ball-score threshold", -5.0, 5.0)
+    pale_ratio_min: float = param(0.55, "r/g below this is dark-green leaf, not ball",
+                                  0.0, 3.0)
     pale_ratio_max: float = param(1.08, "r/g above this is soil, straw or stones, not a ball",
                                   0.5, 3.0)
-    texture_max: float = param(0.16, "local contrast (std/mean over 5x5 px at work scale) "
-                               "above which a pixel is leaf texture, not ball", 0.0, 2.0)
     head_diameter_min_m: float = param(0.15, "smallest expected head (rosette) diameter, m",
                                        0.01, 1.0)
     head_diameter_max_m: float = param(0.30, "largest expected head (rosette) diameter, m",
@@ -75,9 +94,11 @@ class DetectorParams:
                                      0.05, 1.0)
     ball_fraction_max: float = param(0.70, "largest head-ball diameter / head diameter",
                                      0.05, 1.0)
-    min_circularity: float = param(0.70, "smallest 4 pi area / perimeter^2 of a ball", 0.0, 1.0)
-    min_solidity: float = param(0.88, "smallest area / convex-hull area of a ball", 0.0, 1.0)
-    min_leaf_ring: float = param(0.45, "smallest vegetation fraction in the ring around a ball",
+    min_circularity: float = param(0.80, "smallest 4 pi area / perimeter^2 of a ball's convex "
+                                   "hull", 0.0, 1.0)
+    min_solidity: float = param(0.85, "smallest area / convex-hull area of a ball", 0.0, 1.0)
+    max_elongation: float = param(1.45, "largest major/minor axis ratio of a ball", 1.0, 10.0)
+    min_leaf_ring: float = param(0.6, "smallest vegetation fraction in the ring around a ball",
                                  0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut off and rejected", 0, 100)
@@ -97,7 +118,8 @@ class DetectorParams:
         """Cross-field checks: each min must not exceed its max."""
         pairs = [("vegetation_threshold", self.vegetation_threshold_min,
                   self.vegetation_threshold_max),
-                 ("pale_threshold", self.pale_threshold_min, self.pale_threshold_max),
+                 ("ball_score", self.ball_score_min, self.ball_score_max),
+                 ("pale_ratio", self.pale_ratio_min, self.pale_ratio_max),
                  ("head_diameter", self.head_diameter_min_m, self.head_diameter_max_m),
                  ("ball_fraction", self.ball_fraction_min, self.ball_fraction_max)]
         for name, lo, hi in pairs:
@@ -173,8 +195,9 @@ class _Blob:
     u: float  # work-scale pixel centre
     v: float
     area: float  # work-scale px
-    circularity: float
+    circularity: float  # of the convex hull (ignores notches cut by overlapping leaves)
     solidity: float
+    elongation: float  # major / minor axis from second moments
     ring: float
     touches_border: bool
 
@@ -326,20 +349,28 @@ class LettuceDetector:
         return open_close(mask, 1, 1)
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float) -> np.ndarray:
-        """Pale (r/g), smooth, green-enough pixels; Otsu on r/g inside the vegetation."""
+        """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
+        between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
+        core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
+        """
         p = self.params
         b, g, r = split_float(small)
         pale = cv2.divide(r, g + np.float32(8.0))
-        near_veg = cv2.dilate(veg, disk(max(2, int(r_min_px))))
-        plant = (veg > 0) & (pale < np.float32(p.pale_ratio_max))
-        thr = threshold_clamped(pale, 0.2, 1.4, p.pale_threshold_min, p.pale_threshold_max,
-                                plant)
-        gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
-        smooth = local_contrast(gray, 2) < np.float32(p.texture_max)
-        cand = (pale > thr) & (pale < np.float32(p.pale_ratio_max)) & (g > b) & smooth
-        mask = np.where(cand & (near_veg > 0), np.uint8(255), np.uint8(0))
+        colour_ok = ((pale > np.float32(p.pale_ratio_min))
+                     & (pale < np.float32(p.pale_ratio_max)) & (g > b))
+        score = ball_score(b, g, r, pale)
+        thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
+                                (veg > 0) & colour_ok)
+        # plants with the holes their wrapper leaves enclose (balls that are too pale or
+        # saturated to pass as vegetation), gaps up to ~1.6 r_min closed first
+        closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, disk(max(1, round(0.8 * r_min_px))))
+        inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
+        core = (score > np.float32(thr)) & colour_ok & inside
+        mask = np.where(core, np.uint8(255), np.uint8(0))
         k = max(1, round(0.25 * r_min_px))
-        return open_close(mask, k, 1)
+        mask = open_close(mask, k, 1)
+        rim = np.where((score > np.float32(thr - 0.2)) & colour_ok, np.uint8(255), np.uint8(0))
+        return cv2.bitwise_and(cv2.dilate(mask, disk(2)), rim)
 
     @staticmethod
     def _components(mask: np.ndarray, pad: int = 2
@@ -457,29 +488,39 @@ class LettuceDetector:
                  fit: tuple[float, float, float] | None = None) -> _Blob | None:
         """Moments, shape and context of one part (a crop whose top-left is x0, y0 in the
         work-scale image; ``veg`` is the whole work-scale vegetation mask). ``fit`` (u, v, r
-        in crop pixels) replaces the moment centre and area of a part cut off a larger blob."""
+        in crop pixels), when consistent with the part's own size, replaces the centre and
+        area of a part cut off a larger blob."""
         m = cv2.moments(part, binaryImage=True)
         if m["m00"] <= 0:
             return None
         area = m["m00"]
-        cu, cv_ = m["m10"] / area + x0, m["m01"] / area + y0
-        if fit is not None:
-            cu, cv_ = fit[0] + x0, fit[1] + y0
-            area = math.pi * fit[2] * fit[2]
+        cu, cv_ = m["m10"] / area, m["m01"] / area
+        common = math.sqrt(max(0.0, (m["mu20"] - m["mu02"]) ** 2 + 4.0 * m["mu11"] ** 2))
+        lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
+        lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
+        elongation = math.sqrt(lam1 / lam2) if lam2 > 1e-9 else float("inf")
         contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cnt = max(contours, key=cv2.contourArea)
-        perim = cv2.arcLength(cnt, True)
-        hull = cv2.contourArea(cv2.convexHull(cnt))
-        # pixel-contour perimeters overestimate a circle's by ~5-10 %; 1.08 compensates
-        circ = min(1.0, 1.08 * 4.0 * math.pi * area / (perim * perim)) if perim > 0 else 0.0
-        solidity = min(1.0, area / hull) if hull > 0 else 0.0
+        hull = cv2.convexHull(cnt)
+        hull_area = cv2.contourArea(hull)
+        hull_perim = cv2.arcLength(hull, True)
+        # a hull of pixel centres is ~0.5 px inside the true outline: add it back
+        hull_area_true = hull_area + 0.5 * hull_perim + math.pi * 0.25
+        hull_perim_true = hull_perim + math.pi
+        circ = (min(1.0, 4.0 * math.pi * hull_area_true / hull_perim_true ** 2)
+                if hull_perim > 0 else 0.0)
+        solidity = min(1.0, area / hull_area_true) if hull_area > 0 else 0.0
+        if fit is not None and 0.75 <= fit[2] / math.sqrt(area / math.pi) <= 1.5:
+            cu, cv_ = fit[0], fit[1]
+            area = math.pi * fit[2] * fit[2]
+        cu, cv_ = cu + x0, cv_ + y0
         ring = self._ring_fraction(veg, cu, cv_, math.sqrt(area / math.pi))
         bx, by, bw, bh = cv2.boundingRect(cnt)
         h, w = veg.shape
         margin = self.params.border_margin_px
         border = (bx + x0 <= margin or by + y0 <= margin or bx + x0 + bw >= w - margin
                   or by + y0 + bh >= h - margin)
-        return _Blob(cu, cv_, area, circ, solidity, ring, border)
+        return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
 
     @staticmethod
     def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
@@ -507,14 +548,20 @@ class LettuceDetector:
             return reject("rejected_border")
         if r < r_min or r > r_max:
             return reject("rejected_size")
-        if b.circularity < p.min_circularity or b.solidity < p.min_solidity:
+        if (b.circularity < p.min_circularity or b.solidity < p.min_solidity
+                or b.elongation > p.max_elongation):
             return reject("rejected_shape")
         if b.ring < p.min_leaf_ring:
             return reject("rejected_context")
-        shape = min(1.0, (b.circularity - p.min_circularity) / max(1e-6, 1 - p.min_circularity)
-                    * 0.5 + 0.5)
-        ring = min(1.0, 0.5 + 0.5 * (b.ring - p.min_leaf_ring) / max(1e-6, 1 - p.min_leaf_ring))
-        return float(shape * ring)
+
+        def ramp(value: float, lo: float, hi: float) -> float:
+            return min(1.0, max(0.0, (value - lo) / max(1e-6, hi - lo)))
+
+        shape = 0.5 + 0.5 * ramp(b.circularity, p.min_circularity, 1.0)
+        solid = 0.5 + 0.5 * ramp(b.solidity, p.min_solidity, 1.0)
+        ring = 0.5 + 0.5 * ramp(b.ring, p.min_leaf_ring, 1.0)
+        round_ = 0.5 + 0.5 * ramp(p.max_elongation - b.elongation, 0.0, p.max_elongation - 1.0)
+        return float((shape * solid * ring * round_) ** 0.5)
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
                   gsd: float, counts: dict[str, int]) -> list[tuple[float, float, float, float]]:

@@ -211,12 +211,26 @@ def _paint_leaf(cv: _Canvas, base: np.ndarray, angle: float, length: float, widt
             cv.line(np.vstack((p0, p1)), dark, 0.0015)
 
 
+def _ellipse_blob(cx: float, cy: float, radius: float, rng: np.random.Generator,
+                  aspect: float, n: int = 48, rough: float = 0.025) -> np.ndarray:
+    """``_blob`` stretched to an ellipse of axis ratio ``aspect`` (same area), random axis."""
+    pts = _blob(0.0, 0.0, radius, rng, n, rough)
+    a = rng.uniform(0, np.pi)
+    c, s = math.cos(a), math.sin(a)
+    k = math.sqrt(aspect)
+    local = np.column_stack((pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c))
+    local *= (k, 1.0 / k)
+    return np.column_stack((cx + local[:, 0] * c - local[:, 1] * s,
+                            cy + local[:, 0] * s + local[:, 1] * c))
+
+
 def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: bool) -> None:
-    """The pale head ball: radial shading, faint leaf folds, a few wrapper tips over its rim."""
+    """The head ball: paler than the wrapper leaves (from light green to pale yellow-green),
+    radial shading, faint leaf folds, slightly oval, a few wrapper-leaf tips over its rim."""
     r = plant.ball_radius
-    lo, hi = ((150, 185, 95), (190, 220, 140)) if young else ((165, 195, 100), (205, 228, 150))
+    lo, hi = ((130, 178, 85), (190, 220, 140)) if young else ((140, 185, 90), (205, 228, 150))
     bgr = _rgb(rng, lo, hi)
-    outline = _blob(plant.x, plant.y, r, rng, 48, 0.025)
+    outline = _ellipse_blob(plant.x, plant.y, r, rng, rng.uniform(1.0, 1.15))
     cv.poly(outline, tuple(0.86 * c for c in bgr), _BALL)
     for k, f in enumerate((0.85, 0.65, 0.42)):
         shade = 0.9 + 0.045 * (k + 1)
@@ -233,10 +247,22 @@ def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: boo
                                plant.y + off[1] + rr * np.sin(arc)))
         cv.line(pts, fold, 0.0015)
     wrap = _rgb(rng, (75, 140, 50), (105, 170, 70))
-    for _ in range(int(rng.integers(0, 3))):
+    for _ in range(int(rng.integers(0, 5))):
         a = rng.uniform(0, 2 * np.pi)
         base = np.array([plant.x + 1.25 * r * math.cos(a), plant.y + 1.25 * r * math.sin(a)])
-        cv.poly(_leaf_outline(base, a + math.pi, 0.35 * r, 0.5 * r, rng, 8), wrap, _LEAF)
+        cv.poly(_leaf_outline(base, a + math.pi + rng.normal(0, 0.2), rng.uniform(0.3, 0.5) * r,
+                              0.5 * r, rng, 8), wrap, _LEAF)
+
+
+def _paint_glints(cv: _Canvas, plant: _Plant, reach: float, rng: np.random.Generator) -> None:
+    """Specular glints on the wrapper leaves: small pale, smooth spots (ball look-alikes)."""
+    for _ in range(int(rng.integers(0, 4))):
+        a = rng.uniform(0, 2 * np.pi)
+        d = rng.uniform(1.3 * plant.ball_radius, 0.9 * reach)
+        x, y = plant.x + d * math.cos(a), plant.y + d * math.sin(a)
+        tone = rng.uniform(170, 235)
+        cv.poly(_blob(x, y, rng.uniform(0.004, 0.015), rng, 14, 0.12),
+                (tone * 0.8, tone, tone * 0.9), _BALL)
 
 
 def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> None:
@@ -261,6 +287,7 @@ def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> No
         width = length * rng.uniform(0.8, 1.1)
         color = _rgb(rng, (65, 125, 40), (100, 165, 65))
         _paint_leaf(cv, centre, a, length, width, color, rng)
+    _paint_glints(cv, plant, reach, rng)
     _paint_ball(cv, plant, rng, young=not mature)
 
 
@@ -377,6 +404,7 @@ class SceneRenderer:
         self._chunks: OrderedDict[int, _Canvas] = OrderedDict()
         self._chunk_cache = max(1, chunk_cache)
         self._setup_lookup()
+        self._vignette = self._vignette_map()
         noise_rng = np.random.default_rng([self.seed, 9])
         h, w = self.camera.intrinsics.height_px, self.camera.intrinsics.width_px
         self._noise = [noise_rng.standard_normal((h + 32, w + 32, 3)).astype(np.float32)
@@ -405,6 +433,15 @@ class SceneRenderer:
         self._x1 = float(np.max(self.field.lettuce[:, 0])) + self._reach + 0.4
         self._chunk_len = max(2.6, 4.0 * self._reach)
         self._stride = self._chunk_len - 2.0 * self._reach
+
+    def _vignette_map(self) -> np.ndarray:
+        """Lens fall-off, cos^4 of the off-axis angle (1 on the axis), (h, w, 3) float32."""
+        k = self.camera.intrinsics
+        uu, vv = np.meshgrid((np.arange(k.width_px) - k.cx) / k.fx,
+                             (np.arange(k.height_px) - k.cy) / k.fy)
+        cos2 = 1.0 / (1.0 + uu * uu + vv * vv)
+        v = (cos2 * cos2).astype(np.float32)
+        return cv2.merge((v, v, v))
 
     def _chunk_for(self, centre_y: float) -> tuple[int, _Canvas]:
         k = math.floor((centre_y - self._reach) / self._stride)
@@ -537,7 +574,7 @@ class SceneRenderer:
     def _expose(self, img: np.ndarray, cond: RenderConditions, frame: int) -> np.ndarray:
         """Apply exposure, white balance, shadow and sensor noise; clip, then cast to uint8."""
         h, w = img.shape[:2]
-        out = img.astype(np.float32)
+        out = cv2.multiply(img.astype(np.float32), self._vignette)
         gain_map = self._gain_map(cond)
         if gain_map is None:
             gain = np.float32(cond.illumination) * np.array(cond.tint, np.float32)

@@ -1,0 +1,594 @@
+"""Replay a recorded run (a bag from ``simulate --bag`` or from ``ros2 bag record`` on the
+harvester) against new controller parameters.
+
+Open loop (:func:`replay_open_loop`): the recorded camera frames (``lettuce/detections``) and
+poses (``odom``) are fed to a fresh RowController stepped every ``mpc.control_period_s`` from
+the bag's time origin (step k at t = k * Delta t, s). Each step ingests the newest frame stamped
+since the previous step (older ones in between are counted as skipped), with the pose
+interpolated from odometry at the frame's stamp; the step's own pose is odometry at t. The new
+commands are compared with the recorded ``track_command`` in force at t: how often, when and
+where (tip position along the row, m) they differ, and the solve times of both.
+
+Closed loop (:func:`reconstruct_row` + :func:`replay_closed_loop`): the row is rebuilt from the
+bag -- every frame's heads moved to the field frame with the odometry pose at its stamp and
+merged across frames by the controller's own HeadTracker (association gate, confirmation,
+in-view miss counting), then split into heads and off-row plants (weeds) by its RowGate -- and
+the new parameters are simulated on it (start pose = first odometry pose; conditions, seed and
+true vehicle from the bag's metadata when the simulator recorded it, else an ideal camera and
+plant). The recorded run is scored on the same reconstructed heads with the odometry tip path,
+so d_lc (m) and command changes compare like with like. On a harvester's bag odometry is an
+estimate, so the recorded d_lc is as good as the odometry.
+
+Nothing partial is reported as complete: a recorded run marked incomplete, or a replay that does
+not cover the recording, has ``complete = False``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..control.commands import TrackCommand
+from ..control.config import (
+    NODE_NAME,
+    ControllerConfig,
+    config_from_flat,
+    load_controller_config,
+    make_controller,
+)
+from ..control.detections import Detections
+from ..control.geometry import Pose, field_to_vehicle, tip_position
+from ..control.row_gate import RowGate
+from ..params import ParamError, build, flatten, parse_overrides
+from ..perception.tracking import HeadTracker
+from ..sim.config import SimConfig, SimParams
+from ..sim.field import Conditions, Field, field_from_dict
+from ..tools.metrics import command_changes, d_lc, run_metrics, summarise_times
+from .bag_io import BagError, quaternion_yaw, read_topics, stamp_to_ns
+from .bag_record import CUSTOM, T_COMMAND, T_DETECTIONS, T_DIAG, T_ODOM, T_STATE, T_TRUTH, TYPES
+
+EPS_S = 1e-6  # s: stamps closer than this count as the same instant
+
+
+# ------------------------------------------------------------------------------ the bag
+
+
+@dataclass
+class BagRun:
+    """A recording in the package's units: seconds from the time origin, field-frame metres."""
+
+    path: Path
+    origin_ns: int
+    odom_t: np.ndarray  # (K,) s
+    odom: np.ndarray  # (K, 3) x, y, theta (m, m, rad)
+    det_t: np.ndarray  # (F,) s
+    det_points: list[np.ndarray]  # F x (n, 2) vehicle frame, m
+    cmd_t: np.ndarray | None = None  # (M,) s, log times of track_command
+    cmd: np.ndarray | None = None  # (M,) TrackCommand values
+    state_t: np.ndarray | None = None
+    state: np.ndarray | None = None
+    solve_ms: list[float] = field(default_factory=list)  # from diagnostics
+    truth_heads: np.ndarray | None = None  # (n, 2) from sim/lettuce_truth
+    truth_weeds: np.ndarray | None = None
+    custom: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def recorded_complete(self) -> bool | None:
+        """The recorder's word on the run (None: not recorded by this package)."""
+        v = self.custom.get(CUSTOM + "complete")
+        return None if v is None else v == "true"
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.odom_t[-1] - self.odom_t[0]) if len(self.odom_t) else 0.0
+
+    def pose_at(self, t: float) -> Pose | None:
+        """Odometry pose at t (s): the message stamped at t, else linear interpolation between
+        the neighbours; None outside the recorded span."""
+        ts = self.odom_t
+        i = int(np.searchsorted(ts, t - EPS_S))
+        if i < len(ts) and abs(ts[i] - t) <= EPS_S:
+            return Pose(*(float(v) for v in self.odom[i]))
+        if i == 0 or i >= len(ts):
+            return None
+        f = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+        a, b = self.odom[i - 1], self.odom[i]
+        return Pose(*(float(v) for v in a + f * (b - a)))
+
+    def command_at(self, t: float) -> int | None:
+        """The recorded command in force at t (the latest sent at or before t)."""
+        if self.cmd_t is None or self.cmd is None:
+            return None
+        i = int(np.searchsorted(self.cmd_t, t + EPS_S, side="right")) - 1
+        return None if i < 0 else int(self.cmd[i])
+
+
+def _points(msg: Any) -> np.ndarray:
+    return np.array([(p.position.x, p.position.y) for p in msg.poses],
+                    dtype=float).reshape(-1, 2)
+
+
+def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
+    """Read detections + odometry (+ commands) from a bag; BagError on anything unusable."""
+    needed = {T_DETECTIONS: TYPES[T_DETECTIONS], T_ODOM: TYPES[T_ODOM]}
+    optional = {T_STATE: TYPES[T_STATE], T_DIAG: TYPES[T_DIAG], T_TRUTH: TYPES[T_TRUTH]}
+    (needed if need_commands else optional)[T_COMMAND] = TYPES[T_COMMAND]
+    bm = read_topics(path, needed, optional, stamped=(T_DETECTIONS, T_ODOM))
+    msgs = bm.messages
+    p = Path(path)
+    odom = msgs[T_ODOM]
+    if not odom:
+        raise BagError(f"{p}: topic {bm.resolved[T_ODOM]} holds no messages; a replay needs "
+                       "odometry")
+    if not msgs[T_DETECTIONS]:
+        raise BagError(f"{p}: topic {bm.resolved[T_DETECTIONS]} holds no messages; a replay "
+                       "needs camera detections")
+    frames = {m.header.frame_id for _, m in msgs[T_DETECTIONS]}
+    if frames - {"base_link", ""} and not any(f.endswith("base_link") for f in frames):
+        raise BagError(f"{p}: detections are in frame(s) {sorted(frames)}; expected base_link")
+    custom = bm.custom
+    odom_ns = np.array([stamp_to_ns(m.header.stamp) for _, m in odom], dtype=np.int64)
+    if CUSTOM + "time_origin_ns" in custom:
+        origin = int(custom[CUSTOM + "time_origin_ns"])
+    elif msgs.get(T_COMMAND):
+        origin = int(msgs[T_COMMAND][0][0])
+    else:
+        origin = int(odom_ns[0])
+
+    def rel(ns: Any) -> np.ndarray:
+        return (np.asarray(ns, dtype=np.int64) - origin) / 1e9
+
+    pose = np.array([(m.pose.pose.position.x, m.pose.pose.position.y,
+                      quaternion_yaw(m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                                     m.pose.pose.orientation.z, m.pose.pose.orientation.w))
+                     for _, m in odom], dtype=float)
+    run = BagRun(p, origin, rel(odom_ns), pose,
+                 rel([stamp_to_ns(m.header.stamp) for _, m in msgs[T_DETECTIONS]]),
+                 [_points(m) for _, m in msgs[T_DETECTIONS]], custom=dict(custom))
+    if msgs.get(T_COMMAND):
+        run.cmd_t = rel([t for t, _ in msgs[T_COMMAND]])
+        run.cmd = np.array([m.data for _, m in msgs[T_COMMAND]], dtype=int)
+    if msgs.get(T_STATE):
+        run.state_t = rel([t for t, _ in msgs[T_STATE]])
+        run.state = np.array([m.data for _, m in msgs[T_STATE]], dtype=int)
+    for _, m in msgs.get(T_DIAG, []):
+        for st in m.status:
+            if st.name.endswith("row controller"):
+                v = {kv.key: kv.value for kv in st.values}.get("solve_time_ms", "")
+                if v:
+                    run.solve_ms.append(float(v))
+    if msgs.get(T_TRUTH):
+        marks = msgs[T_TRUTH][-1][1].markers
+        run.truth_heads = np.array([(mk.pose.position.x, mk.pose.position.y) for mk in marks
+                                    if mk.ns == "lettuce"], dtype=float).reshape(-1, 2)
+        run.truth_weeds = np.array([(mk.pose.position.x, mk.pose.position.y) for mk in marks
+                                    if mk.ns == "weeds"], dtype=float).reshape(-1, 2)
+    return run
+
+
+# ------------------------------------------------------------------------------ parameters
+
+
+def recorded_config(run: BagRun) -> ControllerConfig | None:
+    """The controller configuration the simulator stored in the bag (None if absent)."""
+    text = run.custom.get(CUSTOM + "params")
+    if not text:
+        return None
+    doc = yaml.safe_load(text)
+    try:
+        flat = flatten(doc[NODE_NAME]["ros__parameters"])
+    except (KeyError, TypeError):
+        raise BagError(f"{run.path}: custom_data {CUSTOM}params is not an {NODE_NAME} "
+                       "params file") from None
+    return config_from_flat(flat, f"{run.path} (recorded params)")
+
+
+def replay_config(run: BagRun, params_file: str | Path | None = None,
+                  overrides: list[str] | None = None) -> tuple[ControllerConfig, str]:
+    """The parameters to replay with, and where they came from: ``params_file`` if given,
+    else the recorded ones, else the package default; then ``key=value`` overrides."""
+    over = parse_overrides(overrides or [])
+    if params_file is not None:
+        return load_controller_config(params_file, "mpc", overrides or []), str(params_file)
+    rec = recorded_config(run)
+    if rec is not None:
+        src = "recorded params" + (" + --set" if over else "")
+        return rec.replace(over, src) if over else rec, src
+    return load_controller_config(None, "mpc", overrides or []), "config/mpc.yaml (default)"
+
+
+def recorded_sim(run: BagRun) -> tuple[SimConfig, Conditions | None]:
+    """Simulator settings and field conditions stored by the recorder (defaults if absent)."""
+    sim = SimConfig()
+    text = run.custom.get(CUSTOM + "sim")
+    if text:
+        doc = yaml.safe_load(text) or {}
+        flat = flatten(doc)
+        try:
+            sim = SimConfig(sim=build(SimParams, flat, "sim", "recorded sim"),
+                            vehicle=build(type(sim.vehicle), flat, "vehicle", "recorded sim"))
+        except ParamError as exc:
+            raise BagError(f"{run.path}: recorded simulator settings are invalid: {exc}") \
+                from None
+    cond = None
+    ftext = run.custom.get(CUSTOM + "field")
+    if ftext:
+        cond = field_from_dict(yaml.safe_load(ftext), f"{run.path} (recorded field)").conditions
+    return sim, cond
+
+
+# ------------------------------------------------------------------------------ open loop
+
+
+@dataclass
+class OpenLoopResult:
+    """Commands of the new parameters against the recorded ones, step by step."""
+
+    t: np.ndarray  # (K,) s
+    tip_y: np.ndarray  # (K,) m, tip position along the row at each step
+    new: np.ndarray  # (K,) TrackCommand values of the replayed controller
+    recorded: np.ndarray  # (K,) recorded command in force (-1: none yet)
+    status: list[str]
+    solve_ms: list[float]
+    deadline_misses: int
+    frames_used: int
+    frames_skipped: int
+    complete: bool
+
+    @property
+    def compared(self) -> np.ndarray:
+        return self.recorded >= 0
+
+    @property
+    def differ(self) -> np.ndarray:
+        return self.compared & (self.new != self.recorded)
+
+    def segments(self) -> list[dict[str, Any]]:
+        """Contiguous runs of differing steps: time span (s), tip y span (m), the commands."""
+        out, d = [], self.differ
+        k = 0
+        while k < len(d):
+            if not d[k]:
+                k += 1
+                continue
+            j = k
+            while j + 1 < len(d) and d[j + 1]:
+                j += 1
+            out.append({"t0_s": float(self.t[k]), "t1_s": float(self.t[j]),
+                        "y0_m": float(self.tip_y[k]), "y1_m": float(self.tip_y[j]),
+                        "steps": j - k + 1,
+                        "recorded": sorted({TrackCommand(int(c)).name
+                                            for c in self.recorded[k:j + 1]}),
+                        "new": sorted({TrackCommand(int(c)).name for c in self.new[k:j + 1]})})
+            k = j + 1
+        return out
+
+    def summary(self, recorded_solve_ms: list[float]) -> dict[str, Any]:
+        n = int(self.compared.sum())
+        rec = self.recorded[self.compared]
+        return {"steps": len(self.t), "compared": n, "differ": int(self.differ.sum()),
+                "differ_fraction": float(self.differ.sum() / n) if n else 0.0,
+                "first_difference_s": (float(self.t[np.argmax(self.differ)])
+                                       if self.differ.any() else None),
+                "segments": self.segments(),
+                "command_changes_new": command_changes(list(self.new)),
+                "command_changes_recorded": command_changes(list(rec)),
+                "solve_time_ms_new": summarise_times(self.solve_ms),
+                "solve_time_ms_recorded": summarise_times(recorded_solve_ms),
+                "deadline_misses_new": self.deadline_misses,
+                "frames_used": self.frames_used, "frames_skipped": self.frames_skipped,
+                "complete": self.complete}
+
+
+def replay_open_loop(run: BagRun, cfg: ControllerConfig) -> OpenLoopResult:
+    """Step a fresh controller with ``cfg`` through the recording (see the module doc)."""
+    ctl = make_controller(cfg)
+    dt = cfg.mpc.control_period_s
+    d_h = cfg.vehicle.harvest_offset_m
+    t_start = max(0.0, float(run.odom_t[0]))
+    k0 = math.ceil((t_start - EPS_S) / dt)
+    k_end = math.floor((float(run.odom_t[-1]) + EPS_S) / dt)
+    ts, ys, new, rec, status = [], [], [], [], []
+    fi, used, skipped = 0, 0, 0
+    nf = len(run.det_t)
+    for k in range(k0, k_end + 1):
+        t = k * dt
+        pose = run.pose_at(t)
+        if pose is None:
+            continue
+        last = None
+        while fi < nf and run.det_t[fi] <= t + EPS_S:
+            if last is not None:
+                skipped += 1
+            last = fi
+            fi += 1
+        det = None
+        if last is not None:
+            at = run.pose_at(float(run.det_t[last]))
+            if at is None:
+                skipped += 1
+            else:
+                det = Detections(float(run.det_t[last]), run.det_points[last], at)
+                used += 1
+        out = ctl.step(t, pose, det)
+        ts.append(t)
+        ys.append(tip_position(pose, d_h)[1])
+        new.append(int(out.command))
+        r = run.command_at(t)
+        rec.append(-1 if r is None else r)
+        status.append(out.status)
+    covered = bool(ts) and ts[-1] + dt + EPS_S >= float(run.odom_t[-1])
+    complete = covered and run.recorded_complete is not False
+    return OpenLoopResult(np.array(ts), np.array(ys), np.array(new, dtype=int),
+                          np.array(rec, dtype=int), status, list(ctl.stats.solve_ms),
+                          ctl.stats.deadline_misses, used, skipped, complete)
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+@dataclass
+class Reconstruction:
+    """The row rebuilt from a bag."""
+
+    field: Field
+    tracks: int  # tracks alive at the end (confirmed or not)
+    rejected_off_row: int  # confirmed tracks the row gate refused (kept as weeds)
+    frames: int
+    truth_error_m: float | None  # max distance of a reconstructed head to its true head
+    truth_heads: int | None
+
+    def summary(self) -> dict[str, Any]:
+        return {"heads": len(self.field.lettuce), "off_row": len(self.field.weeds),
+                "tracks": self.tracks, "frames": self.frames,
+                "start": [float(v) for v in self.field.start],
+                "truth_heads": self.truth_heads, "max_error_vs_truth_m": self.truth_error_m}
+
+
+def reconstruct_row(run: BagRun, cfg: ControllerConfig,
+                    conditions: Conditions | None = None, name: str | None = None
+                    ) -> Reconstruction:
+    """Heads in the field frame from every detection frame + odometry, merged by HeadTracker
+    (``cfg.tracking``), split into row heads and off-row plants by RowGate (``cfg.row_gate``).
+    Raises BagError when no head is confirmed."""
+    tracker = HeadTracker(cfg.tracking)
+    win, geo = cfg.window, cfg.vehicle
+    frames = 0
+    for t, pts in zip(run.det_t, run.det_points, strict=True):
+        pose = run.pose_at(float(t))
+        if pose is None:
+            continue
+        frames += 1
+
+        def in_view(points_field: np.ndarray, at: Pose = pose) -> np.ndarray:
+            return win.contains(field_to_vehicle(points_field, at), geo)
+
+        tracker.update(float(t), pts, pose, in_view)
+    confirmed = tracker.confirmed()
+    if not confirmed:
+        raise BagError(f"{run.path}: no head was seen in at least {cfg.tracking.confirm_hits} "
+                       f"frames ({frames} frames with odometry); cannot reconstruct the row")
+    start = Pose(*(float(v) for v in run.odom[0]))
+    tip0 = tip_position(start, geo.harvest_offset_m)
+    gate = RowGate(cfg.row_gate)
+    heads = gate.select(confirmed, tip0[0])
+    ids = {t.id for t in heads}
+    off = [t for t in confirmed if t.id not in ids]
+    lettuce = np.array([(t.x, t.y) for t in heads], dtype=float).reshape(-1, 2)
+    weeds = np.array([(t.x, t.y) for t in off], dtype=float).reshape(-1, 2)
+    err = None
+    n_truth = None
+    if run.truth_heads is not None and len(run.truth_heads):
+        n_truth = len(run.truth_heads)
+        dist = np.hypot(lettuce[:, None, 0] - run.truth_heads[None, :, 0],
+                        lettuce[:, None, 1] - run.truth_heads[None, :, 1])
+        err = float(dist.min(axis=1).max()) if len(lettuce) else None
+    fld = Field(lettuce=lettuce[np.argsort(lettuce[:, 1], kind="stable")], weeds=weeds,
+                start=start, conditions=conditions or Conditions(),
+                name=name or f"{run.path.name}-reconstructed")
+    return Reconstruction(fld, len(tracker.tracks), len(off), frames, err, n_truth)
+
+
+@dataclass
+class ClosedLoopResult:
+    """The new parameters re-simulated on the reconstructed row, against the recorded run."""
+
+    reconstruction: Reconstruction
+    recorded: dict[str, Any]  # run_metrics of the recording on the reconstructed heads
+    resim: dict[str, Any]  # metrics of the re-simulation (simulate's)
+    recorded_tips: np.ndarray
+    resim_tips: np.ndarray
+    complete: bool
+    notes: list[str]
+
+    def summary(self) -> dict[str, Any]:
+        rec, new = self.recorded, self.resim
+        dd = [None if a is None or b is None else b - a
+              for a, b in zip(rec["d_lc"], new["d_lc"], strict=True)]
+        finite = [abs(v) for v in dd if v is not None]
+        return {"reconstruction": self.reconstruction.summary(),
+                "recorded": _brief(rec), "resim": _brief(new),
+                "d_lc_change_max_m": max(finite) if finite else None,
+                "complete": self.complete, "notes": self.notes}
+
+
+def _brief(m: dict[str, Any]) -> dict[str, Any]:
+    keys = ("heads", "heads_reached", "max_abs_d_lc", "mean_abs_d_lc", "within_10mm",
+            "command_changes", "track_toggles", "steps", "d_lc", "end_reason", "complete")
+    return {k: m[k] for k in keys if k in m}
+
+
+def recorded_metrics(run: BagRun, heads: np.ndarray, cfg: ControllerConfig) -> tuple[
+        dict[str, Any], np.ndarray]:
+    """run_metrics of the recording: odometry tip path against ``heads``, recorded commands
+    and (diagnostics) solve times."""
+    d_h = cfg.vehicle.harvest_offset_m
+    tips = np.array([tip_position(Pose(*p), d_h) for p in run.odom]).reshape(-1, 2)
+    cmds = [] if run.cmd is None else [int(c) for c in run.cmd]
+    steps = len(cmds) if cmds else len(run.odom_t)
+    m = run_metrics(tips, heads, cmds, run.solve_ms, steps, run.duration_s, 0.0)
+    return m, tips
+
+
+def replay_closed_loop(run: BagRun, cfg: ControllerConfig,
+                       reconstruction: Reconstruction | None = None,
+                       sim: SimConfig | None = None) -> ClosedLoopResult:
+    """Re-simulate ``cfg`` on the reconstructed row and compare with the recorded run."""
+    from ..sim.runner import simulate
+
+    notes: list[str] = []
+    rec_sim, cond = recorded_sim(run)
+    if cond is None:
+        notes.append("no recorded field conditions: re-simulated with an ideal camera, no "
+                     "slip and no actuator latency")
+    if CUSTOM + "sim" not in run.custom:
+        notes.append("no recorded simulator settings: seed 0, ideal camera, the controller's "
+                     "vehicle geometry as the true plant")
+        rec_sim = SimConfig(sim=rec_sim.sim, vehicle=cfg.vehicle)
+    sim = sim or rec_sim
+    recon = reconstruction or reconstruct_row(run, cfg, cond)
+    rec, rec_tips = recorded_metrics(run, recon.field.lettuce, cfg)
+    res = simulate(recon.field, cfg, sim)
+    complete = bool(res.log.complete) and run.recorded_complete is not False
+    if run.recorded_complete is False:
+        notes.append("the recorded run is marked incomplete "
+                     f"({run.custom.get(CUSTOM + 'end_reason', '?')})")
+    if not res.log.complete:
+        notes.append(f"the re-simulation did not complete ({res.log.end_reason})")
+    tips = np.asarray(res.log.tip, dtype=float).reshape(-1, 2)
+    return ClosedLoopResult(recon, rec, res.metrics, rec_tips, tips, complete, notes)
+
+
+# ------------------------------------------------------------------------------ the tool
+
+
+@dataclass
+class ReplayReport:
+    """Everything ``lettuce-harvester replay`` prints or saves."""
+
+    bag: Path
+    params_source: str
+    config: ControllerConfig
+    open_loop: OpenLoopResult | None = None
+    closed_loop: ClosedLoopResult | None = None
+    recorded_solve_ms: list[float] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        parts = [p.complete for p in (self.open_loop, self.closed_loop) if p is not None]
+        return bool(parts) and all(parts)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"bag": str(self.bag), "params": self.params_source,
+                "open_loop": None if self.open_loop is None else
+                self.open_loop.summary(self.recorded_solve_ms),
+                "closed_loop": None if self.closed_loop is None else self.closed_loop.summary(),
+                "complete": self.complete, "notes": self.notes}
+
+
+def replay(bag: str | Path, params_file: str | Path | None = None,
+           overrides: list[str] | None = None, mode: str = "both") -> ReplayReport:
+    """Open and/or closed loop replay of ``bag`` with the given parameters (see module doc)."""
+    if mode not in ("open", "closed", "both"):
+        raise ValueError(f"mode {mode!r} must be open, closed or both")
+    run = load_bag_run(bag, need_commands=mode in ("open", "both"))
+    cfg, src = replay_config(run, params_file, overrides)
+    rep = ReplayReport(Path(bag), src, cfg, recorded_solve_ms=run.solve_ms)
+    if run.recorded_complete is False:
+        rep.notes.append("the recorded run is marked incomplete: results cover a partial run")
+    if mode in ("open", "both"):
+        rep.open_loop = replay_open_loop(run, cfg)
+    if mode in ("closed", "both"):
+        rep.closed_loop = replay_closed_loop(run, cfg)
+    return rep
+
+
+def format_report(rep: ReplayReport) -> str:
+    """Human-readable summary (mm and s)."""
+    lines = [f"bag: {rep.bag}  params: {rep.params_source}"]
+    if rep.open_loop is not None:
+        s = rep.open_loop.summary(rep.recorded_solve_ms)
+        lines.append(f"open loop: {s['steps']} steps, {s['differ']} of {s['compared']} commands "
+                     f"differ ({100 * s['differ_fraction']:.1f} %), command changes "
+                     f"{s['command_changes_recorded']} recorded -> {s['command_changes_new']} "
+                     f"new; frames used {s['frames_used']}, skipped {s['frames_skipped']}")
+        sn, sr = s["solve_time_ms_new"], s["solve_time_ms_recorded"]
+        lines.append(f"  solve ms p50/p99/max: new {sn['p50']:.2f}/{sn['p99']:.2f}/"
+                     f"{sn['max']:.2f}, recorded {sr['p50']:.2f}/{sr['p99']:.2f}/"
+                     f"{sr['max']:.2f}; deadline misses new {s['deadline_misses_new']}")
+        for seg in s["segments"][:10]:
+            lines.append(f"  differ t {seg['t0_s']:.2f}-{seg['t1_s']:.2f} s, tip y "
+                         f"{seg['y0_m']:.3f}-{seg['y1_m']:.3f} m: recorded "
+                         f"{'/'.join(seg['recorded'])} new {'/'.join(seg['new'])}")
+        if len(s["segments"]) > 10:
+            lines.append(f"  ... {len(s['segments']) - 10} more segments (see --json)")
+    if rep.closed_loop is not None:
+        c = rep.closed_loop.summary()
+        r = c["reconstruction"]
+        err = r["max_error_vs_truth_m"]
+        lines.append(f"reconstructed row: {r['heads']} heads, {r['off_row']} off-row plants "
+                     f"from {r['frames']} frames" + (
+                         f" (truth {r['truth_heads']} heads, max error {1000 * err:.2f} mm)"
+                         if err is not None else ""))
+
+        def mm(v: float | None) -> str:
+            return "-" if v is None else f"{1000 * v:.1f}"
+
+        for label, m in (("recorded", c["recorded"]), ("re-sim", c["resim"])):
+            lines.append(f"  {label:8s} heads {m['heads_reached']}/{m['heads']}  max |d_lc| "
+                         f"{mm(m['max_abs_d_lc'])} mm  mean {mm(m['mean_abs_d_lc'])} mm  "
+                         f"command changes {m['command_changes']}")
+        lines.append(f"  max per-head d_lc change {mm(c['d_lc_change_max_m'])} mm")
+        lines += [f"  note: {n}" for n in c["notes"]]
+    lines += [f"note: {n}" for n in rep.notes]
+    lines.append("complete" if rep.complete else "INCOMPLETE: results cover a partial run")
+    return "\n".join(lines)
+
+
+def write_outputs(rep: ReplayReport, out: Path) -> list[Path]:
+    """replay.json and plots (commands over time, tip paths, d_lc per head) into ``out``."""
+    from .plots import _plt, plot_trajectory
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "replay.json"]
+    files[0].write_text(json.dumps(rep.to_dict(), indent=2))
+    plt = _plt()
+    if rep.open_loop is not None:
+        ol = rep.open_loop
+        fig, ax = plt.subplots(figsize=(9, 3))
+        mask = ol.compared
+        ax.step(ol.t[mask], ol.recorded[mask], where="post", label="recorded", lw=1.5)
+        ax.step(ol.t, ol.new + 0.05, where="post", label="replayed", lw=1.0)
+        d = ol.differ
+        ax.plot(ol.t[d], ol.new[d] + 0.05, "rx", ms=4, label="differs")
+        ax.set_yticks([0, 1, 2, 3], ["STOP", "LEFT", "STRAIGHT", "RIGHT"])
+        ax.set_xlabel("t (s)")
+        ax.legend(loc="upper right", fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "commands.png", dpi=100)
+        plt.close(fig)
+        files.append(out / "commands.png")
+    if rep.closed_loop is not None:
+        cl = rep.closed_loop
+        plot_trajectory(out / "trajectory.png", cl.reconstruction.field,
+                        {"recorded": cl.recorded_tips, "re-sim": cl.resim_tips})
+        files.append(out / "trajectory.png")
+        fig, ax = plt.subplots(figsize=(6, 3))
+        heads = cl.reconstruction.field.lettuce
+        for label, tips in (("recorded", cl.recorded_tips), ("re-sim", cl.resim_tips)):
+            ax.plot(heads[:, 1], 1000 * d_lc(tips, heads), "o-", ms=3, label=label)
+        ax.set_xlabel("head y (m)")
+        ax.set_ylabel("d_lc (mm)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "d_lc.png", dpi=100)
+        plt.close(fig)
+        files.append(out / "d_lc.png")
+    return files

@@ -1,0 +1,81 @@
+"""The whole loop on a simulated field: sim_vehicle -> camera_node -> mpc_controller ->
+can_bridge -> (CAN) -> the ECU emulator inside sim_vehicle.
+
+    ros2 launch lettuce_harvester sim.launch.py
+    ros2 launch lettuce_harvester sim.launch.py field_file:=/path/field.yaml camera:=ideal
+    ros2 launch lettuce_harvester sim.launch.py actuators:=direct      # no CAN in the loop
+
+The bridge and the emulated ECU run in different processes, so the default CAN bus is
+python-can's ``udp_multicast`` (needs the ``msgpack`` Python package, python3-msgpack);
+``can_interface:=socketcan can_channel:=vcan0`` uses a Linux vcan instead. Every node gets
+its component's params file, then config/nodes.yaml, then the launch arguments; parameters
+are read per node here (see lettuce_harvester/nodes/launch_support.py), so ``namespace:=``
+keeps them.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+from lettuce_harvester.nodes.launch_support import as_bool, node_parameters
+
+PACKAGE = "lettuce_harvester"
+
+
+def _config(name: str) -> str:
+    return os.path.join(get_package_share_directory(PACKAGE), "config", name)
+
+
+ARGUMENTS = [
+    ("namespace", "", "namespace pushed onto every node and relative topic"),
+    ("mpc_params", _config("mpc.yaml"), "mpc_controller params file"),
+    ("camera_params", _config("camera.yaml"), "camera_node params file"),
+    ("can_params", _config("can_bridge.yaml"), "can_bridge params file"),
+    ("sim_params", _config("sim_vehicle.yaml"), "sim_vehicle params file"),
+    ("nodes_params", _config("nodes.yaml"), "the adapters' node.* params file"),
+    ("field_file", "", "field YAML (config/fields/*.yaml schema); empty: the scenario"),
+    ("scenario", "paper", "built-in row used when field_file is empty"),
+    ("camera", "rendered", "rendered: images through camera_node; ideal: detections direct"),
+    ("actuators", "virtual", "virtual: through can_bridge and the ECU emulator; direct"),
+    ("can_interface", "udp_multicast", "python-can interface shared by bridge and ECU"),
+    ("can_channel", "239.74.163.2", "python-can channel shared by bridge and ECU"),
+    ("use_sim_time", "true", "sim_vehicle publishes /clock, the others follow it"),
+    ("real_time_factor", "1.0", "simulated seconds per wall second (with use_sim_time)"),
+    ("lockstep", "false", "pace the simulation to the controller (with use_sim_time)"),
+]
+
+
+def _setup(context, *args, **kwargs):
+    arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
+    ns = arg["namespace"]
+    sim_time = as_bool(arg["use_sim_time"])
+    nodes_file = arg["nodes_params"]
+    bus = {"bus.interface": arg["can_interface"], "bus.channel": arg["can_channel"]}
+    sim = {"sim.field_file": arg["field_file"], "sim.scenario": arg["scenario"],
+           "sim.camera": arg["camera"], "sim.actuators": arg["actuators"],
+           "node.can_interface": arg["can_interface"], "node.can_channel": arg["can_channel"],
+           "node.publish_clock": sim_time, "node.lockstep": as_bool(arg["lockstep"]),
+           "node.real_time_factor": float(arg["real_time_factor"])}
+    specs = [
+        ("sim_vehicle", [arg["sim_params"], nodes_file], sim, False),
+        ("camera_node", [arg["camera_params"], nodes_file], {}, sim_time),
+        ("mpc_controller", [arg["mpc_params"], nodes_file], {}, sim_time),
+        ("can_bridge", [arg["can_params"], nodes_file], bus, sim_time),
+    ]
+    actions = []
+    for name, files, overrides, use_sim_time in specs:
+        params = node_parameters(name, files, overrides, use_sim_time)
+        actions.append(Node(package=PACKAGE, executable=name, name=name, namespace=ns,
+                            parameters=[params], output="screen"))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, default, text in ARGUMENTS]
+        + [OpaqueFunction(function=_setup)])

@@ -1,0 +1,115 @@
+"""camera_node: camera images -> lettuce head centres on the ground (vehicle frame).
+
+Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interface.md):
+
+* subscribes ``camera/image_raw`` (sensor_msgs/Image: bgr8, rgb8, mono8, bgra8, rgba8;
+  sensor-data QoS); another encoding is refused, counted and logged throttled. mono8 is
+  accepted but carries no colour, so the excess-green segmentation finds no heads (counted as
+  ``mono_frames``). Optionally ``camera/camera_info`` (sensor_msgs/CameraInfo) replaces the
+  intrinsics when ``node.use_camera_info`` is true (the mounting stays the parameters').
+* publishes ``lettuce/detections`` (geometry_msgs/PoseArray, frame ``node.frame_id`` =
+  base_link, REP-103, stamp = the image's stamp copied exactly, sensor-data QoS), one message
+  per accepted frame, empty when no head is seen. A frame the detector refuses (black,
+  saturated, wrong size...) publishes nothing: "could not see" is not "nothing there", and
+  the controller's stale-detections timeout decides. ``lettuce/debug_image`` (bgr8 with the
+  heads marked) only while someone subscribes; ``diagnostics``.
+
+Images of another size than the calibrated one are processed with intrinsics scaled to it.
+Tracking over frames happens in mpc_controller (it has the odometry to move the heads into the
+field frame). ``node.log_throttle_s`` is read at start-up.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from ..params import ParamError
+from . import conversions as cv
+from .cores import (
+    CameraCore,
+    CameraNodeConfig,
+    camera_config_from_flat,
+    camera_groups,
+    debug_overlay,
+)
+from .node_params import ParamTable
+from .ros_common import DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
+from .ros_params import NodeParameters
+
+NODE_NAME = "camera_node"
+
+
+class CameraNode(Node):
+    """The lettuce detector as a ROS 2 node; ``node_kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.factory = RclpyFactory()
+        self.params = NodeParameters(self, ParamTable(camera_groups(), camera_config_from_flat),
+                                     self._apply)
+        config = self.params.declare()
+        self.core = CameraCore(config)
+        self._throttle_s = config.node.log_throttle_s
+        self.det_pub = self.create_publisher(PoseArray, "lettuce/detections", SENSOR_QOS)
+        self.debug_pub = self.create_publisher(Image, "lettuce/debug_image", SENSOR_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
+        self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
+        self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
+        self._diag_timer = self.create_timer(config.node.diagnostics_period_s,
+                                             self._on_diagnostics)
+        w, h = config.camera.size
+        self.get_logger().info(f"detecting lettuce heads in {w}x{h} frames")
+
+    def _apply(self, config: CameraNodeConfig) -> None:
+        """Post-set: the next frame uses the new parameters."""
+        self.core.set_config(config)
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        if not self.core.config.node.use_camera_info:
+            return
+        try:
+            self.core.set_camera_info(cv.camera_info_to_dict(msg))
+        except (ParamError, ValueError, TypeError) as exc:
+            self.core.reject("camera_info")
+            self.get_logger().warning(f"ignored camera/camera_info: {exc}",
+                                      throttle_duration_sec=self._throttle_s)
+
+    def _on_image(self, msg: Image) -> None:
+        try:
+            image, encoding = cv.image_to_array(msg)
+        except cv.ConversionError as exc:
+            self.core.reject(exc.reason)
+            self.get_logger().warning(f"refused camera/image_raw: {exc}",
+                                      throttle_duration_sec=self._throttle_s)
+            return
+        frame = self.core.process(image, encoding, cv.stamp_to_s(msg.header.stamp))
+        if frame.error is not None:
+            self.get_logger().warning(f"frame refused by the detector ({frame.error}); "
+                                      "no detections published for it",
+                                      throttle_duration_sec=self._throttle_s)
+            return
+        self.det_pub.publish(cv.detections_to_pose_array(
+            self.factory, frame.points, msg.header.stamp, self.core.config.node.frame_id))
+        if (self.core.config.node.publish_debug_image
+                and self.debug_pub.get_subscription_count() > 0):
+            overlay = debug_overlay(cv.to_bgr(image, encoding), frame.heads)
+            self.debug_pub.publish(cv.array_to_image(self.factory, overlay, "bgr8",
+                                                     msg.header.stamp, msg.header.frame_id))
+
+    def _on_diagnostics(self) -> None:
+        status = self.core.diagnostics(self.get_name())
+        self.diag_pub.publish(cv.diagnostic_array(self.factory, now_s(self), [status]))
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run lettuce_harvester camera_node [--ros-args --params-file ...]``."""
+    run(CameraNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""mpc_controller: detections + odometry -> discrete track command every control period.
+
+Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interface.md):
+
+* subscribes ``lettuce/detections`` (geometry_msgs/PoseArray, base_link, sensor-data QoS) and
+  ``odom`` (nav_msgs/Odometry, odom frame, sensor-data QoS: matches reliable and best-effort
+  publishers);
+* publishes ``track_command`` (std_msgs/Int8: 0 STOP, 1 LEFT, 2 STRAIGHT, 3 RIGHT; reliable,
+  depth 10) once per ``mpc.control_period_s`` on the node's clock (``/clock`` with
+  use_sim_time), ``mpc/reference_path`` and ``mpc/predicted_path`` (nav_msgs/Path, odom frame,
+  the vehicle centre over the horizon) and ``diagnostics`` every ``node.diagnostics_period_s``.
+
+The work is ``cores.MpcCore`` (``RowController`` plus the stale-input rules: STOP on missing or
+stale odometry or detections, never a held turn). A malformed message (wrong frame, NaN pose,
+non-unit quaternion, future stamp) is counted per reason, logged throttled, and dropped.
+Parameter changes are validated on set and swapped in at the start of the next period; a new
+``mpc.control_period_s`` re-creates the timer. ``node.log_throttle_s`` is read at start-up.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Odometry, Path
+from rclpy.node import Node
+from std_msgs.msg import Int8
+
+from . import conversions as cv
+from .cores import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
+from .node_params import ParamTable
+from .ros_common import COMMAND_QOS, DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
+from .ros_params import NodeParameters
+
+NODE_NAME = "mpc_controller"
+
+
+class MpcControllerNode(Node):
+    """The row controller as a ROS 2 node; ``node_kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.factory = RclpyFactory()
+        self._pending: MpcNodeConfig | None = None
+        self.params = NodeParameters(self, ParamTable(mpc_groups(), mpc_config_from_flat),
+                                     self._stage)
+        config = self.params.declare()
+        self.core = MpcCore(config)
+        self._throttle_s = config.node.log_throttle_s
+        self.cmd_pub = self.create_publisher(Int8, "track_command", COMMAND_QOS)
+        self.ref_pub = self.create_publisher(Path, "mpc/reference_path", DEFAULT_QOS)
+        self.pred_pub = self.create_publisher(Path, "mpc/predicted_path", DEFAULT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
+        self.create_subscription(PoseArray, "lettuce/detections", self._on_detections,
+                                 SENSOR_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
+        self._period_s = config.controller.mpc.control_period_s
+        self._timer = self.create_timer(self._period_s, self._on_timer)
+        self._diag_period_s = config.node.diagnostics_period_s
+        self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
+        self.get_logger().info(
+            f"controlling every {self._period_s * 1e3:.0f} ms "
+            f"({config.controller.mpc.policy}/{config.controller.mpc.solver}); STOP until "
+            "odometry and detections arrive")
+
+    # -- parameters ------------------------------------------------------------------------
+    def _stage(self, config: MpcNodeConfig) -> None:
+        """Post-set: keep the new configuration for the start of the next period."""
+        self._pending = config
+
+    def _apply_pending(self) -> None:
+        config, self._pending = self._pending, None
+        if config is None:
+            return
+        self.core.set_config(config)
+        period = config.controller.mpc.control_period_s
+        if period != self._period_s:
+            self.destroy_timer(self._timer)
+            self._period_s = period
+            self._timer = self.create_timer(period, self._on_timer)
+        if config.node.diagnostics_period_s != self._diag_period_s:
+            self.destroy_timer(self._diag_timer)
+            self._diag_period_s = config.node.diagnostics_period_s
+            self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _on_detections(self, msg: PoseArray) -> None:
+        try:
+            stamp, pts = cv.pose_array_to_points(msg, self.core.config.node.base_frame)
+        except cv.ConversionError as exc:
+            self.core.reject(f"detections_{exc.reason}")
+            self.get_logger().warning(f"dropped lettuce/detections: {exc}",
+                                      throttle_duration_sec=self._throttle_s)
+            return
+        if not self.core.on_detections(stamp, pts, now_s(self)):
+            self.get_logger().warning("dropped lettuce/detections: stamped in the future or "
+                                      "out of order (check the clocks / use_sim_time)",
+                                      throttle_duration_sec=self._throttle_s)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            stamp, pose = cv.odometry_to_pose(msg, self.core.config.node.odom_frame)
+        except cv.ConversionError as exc:
+            self.core.reject(f"odom_{exc.reason}")
+            self.get_logger().warning(f"dropped odom: {exc}",
+                                      throttle_duration_sec=self._throttle_s)
+            return
+        if not self.core.on_odom(stamp, pose, now_s(self)):
+            self.get_logger().warning("dropped odom: stamped in the future or out of order "
+                                      "(check the clocks / use_sim_time)",
+                                      throttle_duration_sec=self._throttle_s)
+
+    # -- outputs ---------------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        self._apply_pending()
+        step = self.core.step(now_s(self))
+        self.cmd_pub.publish(cv.command_to_int8(self.factory, step.command))
+        if step.status.startswith("stale"):
+            self.get_logger().warning(f"{step.status}: sending STOP",
+                                      throttle_duration_sec=self._throttle_s)
+        if self.core.config.node.publish_paths and step.reference is not None:
+            frame = self.core.config.node.odom_frame
+            self.ref_pub.publish(cv.path_msg(self.factory, step.reference, step.t_s,
+                                             step.path_dt_s, frame))
+            self.pred_pub.publish(cv.path_msg(self.factory, step.predicted, step.t_s,
+                                              step.path_dt_s, frame))
+
+    def _on_diagnostics(self) -> None:
+        status = self.core.diagnostics(self.get_name())
+        self.diag_pub.publish(cv.diagnostic_array(self.factory, now_s(self), [status]))
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run lettuce_harvester mpc_controller [--ros-args --params-file ...]``."""
+    run(MpcControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

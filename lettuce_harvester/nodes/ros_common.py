@@ -1,0 +1,119 @@
+"""What the four rclpy nodes share: message factory, QoS profiles, clock helpers, ``main``.
+
+Imported only by the node modules (it imports rclpy). Verified against rclpy (jazzy):
+``rclpy.init(args=...)``, ``rclpy.spin``, ``rclpy.try_shutdown``,
+``rclpy.executors.ExternalShutdownException``, ``rclpy.qos.qos_profile_sensor_data``,
+``QoSProfile(depth=..., reliability=..., durability=...)``, ``Node.get_clock().now()``,
+``rclpy.clock.Clock(clock_type=ClockType.STEADY_TIME)`` with ``ClockType`` in
+``rclpy.clock_type`` since Iron.
+"""
+
+from __future__ import annotations
+
+import array
+import importlib
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+from ..params import ParamError
+
+try:  # Iron and later
+    from rclpy.clock_type import ClockType
+except ImportError:  # pragma: no cover - Humble
+    from rclpy.clock import ClockType  # type: ignore[attr-defined,no-redef]
+
+SENSOR_QOS = qos_profile_sensor_data
+"""Images, camera_info, detections, odometry subscriptions: best effort, keep last 5."""
+
+COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
+"""track_command, e_stop, tracks/state: reliable, keep last 10."""
+
+DEFAULT_QOS = QoSProfile(depth=10)
+"""odom publisher, paths, diagnostics, /clock: reliable, volatile, keep last 10."""
+
+LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""sim/lettuce_truth: late joiners (RViz) get the last one."""
+
+
+class RclpyFactory:
+    """``conversions.MessageFactory`` over the generated rclpy message classes."""
+
+    def __init__(self) -> None:
+        self._classes: dict[str, type] = {}
+
+    def cls(self, name: str) -> type:
+        found = self._classes.get(name)
+        if found is None:
+            pkg, kind, msg = name.split("/")
+            found = getattr(importlib.import_module(f"{pkg}.{kind}"), msg)
+            self._classes[name] = found
+        return found
+
+    def new(self, name: str, **fields: Any) -> Any:
+        return self.cls(name)(**fields)
+
+    def byte_sequence(self, data: np.ndarray) -> Any:
+        # uint8[] fields are array.array('B') in rclpy; one copy, no per-element check.
+        out = array.array("B")
+        out.frombytes(np.ascontiguousarray(data, dtype=np.uint8).reshape(-1).data)
+        return out
+
+
+def now_s(node: Node) -> float:
+    """The node's clock (ROS time: /clock when use_sim_time) in seconds."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def steady_clock() -> Any:
+    """A steady (monotonic) rclpy clock, for wall-time timers that ignore /clock."""
+    from rclpy.clock import Clock
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def run(make_node: Callable[[], Node], args: list[str] | None = None,
+        before_spin: Callable[[Node], None] | None = None,
+        on_exit: Callable[[Node], None] | None = None) -> None:
+    """The demo_nodes_py main pattern: init, node, spin, clean exit on Ctrl-C or shutdown.
+
+    ``before_spin`` runs after construction (e.g. lifecycle autostart); ``on_exit`` runs
+    before ``destroy_node`` in every case (e.g. put STOP on the CAN bus).
+    """
+    rclpy.init(args=args)
+    node: Node | None = None
+    failed = ""
+    try:
+        node = make_node()
+        if before_spin is not None:
+            before_spin(node)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParamError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        failed = str(exc)  # a bad params file: say which key and range, exit non-zero
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if failed:
+        print(f"[FATAL] invalid parameters: {failed}", file=sys.stderr)
+        raise SystemExit(1)

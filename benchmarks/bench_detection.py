@@ -33,7 +33,8 @@ from lettuce_harvester.control.geometry import (
     Pose,
     VehicleGeometry,
 )
-from lettuce_harvester.perception.detector import LettuceDetector
+from lettuce_harvester.params import parse_overrides
+from lettuce_harvester.perception.detector import LettuceDetector, detector_params_from_flat
 from lettuce_harvester.sim.camera_render import (
     ConditionRanges,
     SceneRenderer,
@@ -42,6 +43,7 @@ from lettuce_harvester.sim.camera_render import (
 from lettuce_harvester.sim.field import Field
 
 GATE_M = 0.05
+TIMING_FRAMES = 150  # frames re-timed best-of-3 (robust to other processes' load)
 TARGETS = {"recall": 0.99, "precision": 0.99, "median_mm": 5.0, "p95_mm": 10.0,
            "canopy_recall": 0.95, "canopy_precision": 0.95, "time_ms": 5.0}
 
@@ -109,14 +111,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=70, help="frames per row")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save", metavar="DIR", help="write frames with misses or false positives")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a detector parameter, e.g. work_width_px=256")
     args = ap.parse_args(argv)
     window, geometry = CameraWindow(), VehicleGeometry()
     ranges = ConditionRanges()
-    detector = LettuceDetector()
+    overrides = {f"detector.{k}": v for k, v in parse_overrides(args.set).items()}
+    detector = LettuceDetector(detector_params_from_flat(overrides, "--set"))
     tallies = {"all": Tally(), "open soil": Tally(), "closed canopy": Tally()}
     det_ms: list[float] = []
     render_ms: list[float] = []
     tp_conf: list[float] = []
+    timing_frames: list[np.ndarray] = []
     fp_conf: list[float] = []
     stages: dict[str, list[float]] = {}
     save = Path(args.save) if args.save else None
@@ -139,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             frame = renderer.render(pose, cond, k)
             render_ms.append(1e3 * (time.perf_counter() - t0))
             res = detector.detect(frame.image, "bgr8")
+            if len(timing_frames) < TIMING_FRAMES and k % 3 == 0:
+                timing_frames.append(frame.image)
             det_ms.append(res.times_ms["total"])
             for name, v in res.times_ms.items():
                 stages.setdefault(name, []).append(v)
@@ -193,6 +201,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{np.percentile(oe, 95):10.2f}")
     row("median detect time per frame, ms", float(np.median(det_ms)), TARGETS["time_ms"], False,
         "{:.2f}")
+    best = []
+    for img in timing_frames:
+        runs = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            detector.detect(img, "bgr8")
+            runs.append(1e3 * (time.perf_counter() - t0))
+        best.append(min(runs))
+    print(f"  {len(best)} frames re-timed, best of 3 each: median {np.median(best):.2f} ms "
+          f"(the single pass above runs under whatever else loads the machine)")
     split = ", ".join(f"{k} {np.median(v):.2f}" for k, v in stages.items() if k != "total")
     print(f"  stage medians, ms: {split}")
     print(f"  p95 detect time {np.percentile(det_ms, 95):.2f} ms; "

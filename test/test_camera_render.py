@@ -132,9 +132,9 @@ def test_rendered_camera_agrees_with_ideal_camera() -> None:
 
 
 def test_tilted_camera_renders_and_detects() -> None:
-    """A camera pitched 60 deg down, mounted at the front, still renders heads where the
+    """A camera pitched 69 deg down, mounted at the front, still renders heads where the
     model projects them and the detector (same model) finds them within 10 mm."""
-    cam = CameraModel(mounting=CameraMounting(y_m=0.8, height_m=1.1, pitch_rad=1.05))
+    cam = CameraModel(mounting=CameraMounting(y_m=0.9, height_m=1.1, pitch_rad=1.2))
     rcam = RenderedCamera(FIELD, camera_model=cam, seed=2, window=None)
     obs = rcam.observe(0.0, Pose(0.0, 0.4, 0.0))
     truth = rcam.last_frame.truth

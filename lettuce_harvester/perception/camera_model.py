@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -153,6 +154,10 @@ class CameraModel:
         """(width, height) in pixels."""
         return self.intrinsics.width_px, self.intrinsics.height_px
 
+    @cached_property
+    def _rotation(self) -> np.ndarray:
+        return rotation_vehicle_to_camera(self.mounting)
+
     @property
     def position(self) -> np.ndarray:
         """Camera centre in the vehicle frame (x, y, z), metres."""
@@ -176,7 +181,7 @@ class CameraModel:
         else:
             xn, yn = xd, yd
         rays_cam = np.column_stack((xn, yn, np.ones_like(xn)))
-        rays = rays_cam @ rotation_vehicle_to_camera(self.mounting)  # R^T applied to each row
+        rays = rays_cam @ self._rotation  # R^T applied to each row
         return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
     def pixel_to_ground(self, uv: np.ndarray, plane_z: float = 0.0) -> np.ndarray:
@@ -201,7 +206,7 @@ class CameraModel:
         p = np.asarray(xy, dtype=float).reshape(-1, 2)
         z = np.broadcast_to(np.asarray(plane_z, dtype=float), (len(p),))
         pts = np.column_stack((p, z)) - self.position
-        cam = pts @ rotation_vehicle_to_camera(self.mounting).T
+        cam = pts @ self._rotation.T
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = np.where(cam[:, 2] > 1e-9, cam[:, 0] / cam[:, 2], np.nan)
             yn = np.where(cam[:, 2] > 1e-9, cam[:, 1] / cam[:, 2], np.nan)

@@ -56,16 +56,17 @@ discriminant between head-ball and wrapper-leaf pixels, fitted on rendered frame
 exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves about 0.5."""
 
 
-def ball_score(b: np.ndarray, g: np.ndarray, r: np.ndarray, pale: np.ndarray) -> np.ndarray:
-    """Per-pixel head-ball score from float32 B, G, R planes and ``pale`` = r / (g + 8):
+def ball_score(small: np.ndarray, pale: np.ndarray) -> np.ndarray:
+    """Per-pixel head-ball score of a BGR uint8 image, given ``pale`` = r / (g + 8) (float32):
     paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher."""
-    hi = cv2.max(cv2.max(b, g), r)
-    lo = cv2.min(cv2.min(b, g), r)
+    b, g, r = cv2.split(small)
+    hi = cv2.max(cv2.max(b, g), r).astype(np.float32)
+    lo = cv2.min(cv2.min(b, g), r).astype(np.float32)
     sat = cv2.divide(hi - lo, hi + np.float32(8.0))
-    gray = cv2.transform(cv2.merge((b, g, r)), np.array([[0.114, 0.587, 0.299]], np.float32))
+    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
     texture = cv2.log(local_contrast(gray, 2) + np.float32(0.01))
-    wp, ws, wt = (np.float32(w) for w in BALL_SCORE_WEIGHTS)
-    return wp * pale + ws * sat + wt * texture
+    wp, ws, wt = BALL_SCORE_WEIGHTS
+    return cv2.addWeighted(cv2.addWeighted(pale, wp, sat, ws, 0.0), 1.0, texture, wt, 0.0)
 
 
 @dataclass(frozen=True)
@@ -358,7 +359,7 @@ class LettuceDetector:
         pale = cv2.divide(r, g + np.float32(8.0))
         colour_ok = ((pale > np.float32(p.pale_ratio_min))
                      & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-        score = ball_score(b, g, r, pale)
+        score = ball_score(small, pale)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         # plants with the holes their wrapper leaves enclose (balls that are too pale or

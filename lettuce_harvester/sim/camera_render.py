@@ -431,7 +431,7 @@ class SceneRenderer:
         self._look_centre = c
         self._x0 = float(np.min(self.field.lettuce[:, 0])) - self._reach - 0.4
         self._x1 = float(np.max(self.field.lettuce[:, 0])) + self._reach + 0.4
-        self._chunk_len = max(2.6, 4.0 * self._reach)
+        self._chunk_len = max(2.6, 2.0 * self._reach + 1.3)
         self._stride = self._chunk_len - 2.0 * self._reach
 
     def _vignette_map(self) -> np.ndarray:
@@ -515,16 +515,25 @@ class SceneRenderer:
         h, w = cv.material.shape
         c0 = round(cv.x0 / RES_M)
         r0 = round(-cv.y1 / RES_M)
-        rows = (np.arange(h) + r0) % self._fine.shape[0]
-        cols = (np.arange(w) + c0) % self._fine.shape[1]
-        fine = self._fine[np.ix_(rows, cols)]
-        coarse = self._coarse[np.ix_(rows, cols)]
-        amp_f = np.array([0.16, 0.09, 0.015, 0.07, 0.06], np.float32)[cv.material]
-        amp_c = np.array([0.08, 0.06, 0.02, 0.04, 0.05], np.float32)[cv.material]
-        gain = 1.0 + amp_f * fine + amp_c * coarse
-        img = cv.color.astype(np.float32) * gain[:, :, None]
+
+        def tiled(tile: np.ndarray) -> np.ndarray:
+            th, tw = tile.shape
+            rolled = np.roll(tile, (-(r0 % th), -(c0 % tw)), axis=(0, 1))
+            return np.ascontiguousarray(np.tile(rolled, (h // th + 1, w // tw + 1))[:h, :w])
+
+        lut_f = np.zeros(256, np.float32)
+        lut_c = np.zeros(256, np.float32)
+        lut_f[:5] = (0.16, 0.09, 0.015, 0.07, 0.06)  # soil, leaf, ball, weed, stone
+        lut_c[:5] = (0.08, 0.06, 0.02, 0.04, 0.05)
+        amp_f = cv2.LUT(cv.material, lut_f)
+        amp_c = cv2.LUT(cv.material, lut_c)
+        gain = cv2.add(cv2.multiply(amp_f, tiled(self._fine)),
+                       cv2.multiply(amp_c, tiled(self._coarse)))
+        gain += np.float32(1.0)
+        img = cv2.multiply(cv.color.astype(np.float32), cv2.merge((gain, gain, gain)))
         img = cv2.GaussianBlur(img, (0, 0), 0.7)
-        cv.color = np.clip(img, 0.0, 255.0).astype(np.uint8)
+        np.clip(img, 0.0, 255.0, out=img)
+        cv.color = img.astype(np.uint8)
 
     # -- frames -----------------------------------------------------------------------------
 

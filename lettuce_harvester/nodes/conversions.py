@@ -72,8 +72,8 @@ class ConversionError(ValueError):
 class MessageFactory(Protocol):
     """Builds messages by ROS type name (``sensor_msgs/msg/Image``)."""
 
-    def new(self, name: str, **fields: Any) -> Any:
-        """A message of type ``name`` with ``fields`` set (the rest default)."""
+    def new(self, type_name: str, /, **fields: Any) -> Any:
+        """A message of type ``type_name`` with ``fields`` set (the rest default)."""
 
     def cls(self, name: str) -> type:
         """The message class (for its constants)."""
@@ -471,7 +471,8 @@ class RosbagsFactory:
     def byte_sequence(self, data: np.ndarray) -> Any:
         return np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)
 
-    def new(self, name: str, **fields: Any) -> Any:
+    def new(self, type_name: str, /, **fields: Any) -> Any:
+        name = type_name
         _, defs = self.typestore.fielddefs[name]
         kwargs = {}
         for fname, desc in defs:

@@ -66,8 +66,8 @@ class RclpyFactory:
             self._classes[name] = found
         return found
 
-    def new(self, name: str, **fields: Any) -> Any:
-        return self.cls(name)(**fields)
+    def new(self, type_name: str, /, **fields: Any) -> Any:
+        return self.cls(type_name)(**fields)
 
     def byte_sequence(self, data: np.ndarray) -> Any:
         # uint8[] fields are array.array('B') in rclpy; one copy, no per-element check.

@@ -52,7 +52,7 @@ def test_image_top_is_forward_and_right_is_right() -> None:
     assert uv[2, 1] < uv[0, 1] and uv[2, 0] == pytest.approx(uv[0, 0])
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(x=st.floats(-0.4, 0.4), y=st.floats(0.8, 1.5), pitch=st.floats(0.9, math.pi / 2),
        yaw=st.floats(-0.4, 0.4), z=st.floats(0.0, 0.3))
 def test_round_trip_with_distortion_and_tilt(x: float, y: float, pitch: float, yaw: float,

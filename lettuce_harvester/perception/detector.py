@@ -364,11 +364,13 @@ class LettuceDetector:
                                 (veg > 0) & colour_ok)
         # plants with the holes their wrapper leaves enclose (balls that are too pale or
         # saturated to pass as vegetation), gaps up to ~1.6 r_min closed first
-        closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE, disk(max(1, round(0.8 * r_min_px))))
+        side = 2 * max(1, round(0.8 * r_min_px)) + 1
+        closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE,
+                                  cv2.getStructuringElement(cv2.MORPH_RECT, (side, side)))
         inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
         core = (score > np.float32(thr)) & colour_ok & inside
         mask = np.where(core, np.uint8(255), np.uint8(0))
-        k = max(1, round(0.25 * r_min_px))
+        k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
         rim = np.where((score > np.float32(thr - 0.2)) & colour_ok, np.uint8(255), np.uint8(0))
         return cv2.bitwise_and(cv2.dilate(mask, disk(2)), rim)

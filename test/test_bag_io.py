@@ -111,20 +111,22 @@ def _write_odom_bag(path: Path, stamps_s: list[float], storage: str = "mcap") ->
 
 @pytest.mark.parametrize("storage", STORAGES)
 def test_round_trip_and_truncation(tmp_path: Path, storage: str) -> None:
-    """What BagWriter writes reads back exactly (poses, yaw, stamps); the same bag cut in half
-    raises CorruptBagError instead of returning the first half."""
+    """What BagWriter writes reads back exactly: REP-103 on the wire (X = core y, Y = -core x,
+    yaw = theta), stamps to the nanosecond; the same bag cut in half raises CorruptBagError
+    instead of returning the first half."""
     bag = tmp_path / "bag"
     _write_odom_bag(bag, [0.0, 0.04, 0.08, 0.12], storage)
     got = read_topics(bag, {"odom": TYPES["odom"], "lettuce/detections":
                             TYPES["lettuce/detections"]}, stamped=["odom"])
     odom = [m for _, m in got.messages["odom"]]
-    assert [o.pose.pose.position.x for o in odom] == pytest.approx([0.0, 0.1, 0.2, 0.3])
+    assert [o.pose.pose.position.y for o in odom] == pytest.approx([0.0, -0.1, -0.2, -0.3])
+    assert all(o.pose.pose.position.x == 0.2 for o in odom)
     o = odom[2].pose.pose.orientation
     assert quaternion_yaw(o.x, o.y, o.z, o.w) == pytest.approx(0.3, abs=1e-15)
     assert odom[1].header.stamp.sec == 1 and odom[1].header.stamp.nanosec == 40_000_000
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
     dets = [m for _, m in got.messages["lettuce/detections"]]
-    assert dets[3].poses[0].position.x == pytest.approx(0.03)
+    assert (dets[3].poses[0].position.x, dets[3].poses[0].position.y) == (1.0, -0.03)
     assert dets[0].header.frame_id == "base_link"
     data_file = next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
     raw = data_file.read_bytes()

@@ -62,14 +62,17 @@ def bags(paper_run: SimResult, tmp_path_factory: pytest.TempPathFactory) -> dict
 
 
 def test_recorded_bag_contents(bags: dict[str, Path], paper_run: SimResult) -> None:
-    """The bag holds one odometry, detection, command, tracks-state and diagnostics message
-    per control step, stamped k * Delta t after the fixed origin, plus the truth and paths."""
+    """The bag holds one odometry, detection, command and tracks-state message and one pair of
+    paths per control step, stamped k * Delta t (simulated time from 0), diagnostics and truth
+    at 1 Hz; read back through the nodes' conversions it gives the logged poses and commands."""
     s = inspect_bag(bags["mcap"])
     n = paper_run.log.steps
     counts = {t: i.read for t, i in s.topics.items()}
+    seconds = n * paper_run.config.mpc.control_period_s
+    assert abs(counts.pop("/diagnostics") - seconds) <= 2  # 1 Hz, as the node
+    assert abs(counts.pop("/sim/lettuce_truth") - seconds) <= 2
     assert counts == {"/lettuce/detections": n, "/odom": n, "/track_command": n,
-                      "/tracks/state": n, "/diagnostics": n, "/sim/lettuce_truth": 1,
-                      "/mpc/predicted_path": n, "/mpc/reference_path": n}
+                      "/tracks/state": n, "/mpc/predicted_path": n, "/mpc/reference_path": n}
     run = load_bag_run(bags["mcap"])
     assert run.origin_ns == SIM_EPOCH_NS
     dt = paper_run.config.mpc.control_period_s

@@ -1,55 +1,51 @@
 """Record a simulated run as a rosbag2 with the topics, types, frames and stamps of the ROS graph.
 
-Topics (written absolute, no namespace; GUIDE topic contract):
+Every message is built by the nodes' own conversions (``nodes/conversions.py`` with its
+``RosbagsFactory``), so a recorded bag carries exactly what the rclpy nodes publish: **REP-103
+on the wire** (x forward, y left, z up; yaw = the core's theta), converted from the core's
+frames (x right, y forward) at this boundary and back in ``tools/replay.py``.
 
-==========================  ==============================  ===========================================
-topic                       type                            content
-==========================  ==============================  ===========================================
-``lettuce/detections``      geometry_msgs/msg/PoseArray     frame ``base_link``; one message per camera
-                                                            frame (= control step), also when empty;
-                                                            position = head centre (x right, y forward,
-                                                            z 0, metres), orientation identity
-``odom``                    nav_msgs/msg/Odometry           frame ``odom``, child ``base_link``; the
-                                                            true pose P = (x, y) and a rotation of
-                                                            theta about +z; twist in ``base_link``:
-                                                            linear.y = forward speed, angular.z = yaw
-                                                            rate (mean over the following step)
-``track_command``           std_msgs/msg/Int8               TrackCommand (STOP 0 LEFT 1 STRAIGHT 2
-                                                            RIGHT 3) sent at the step
-``tracks/state``            std_msgs/msg/Int8               the command the tracks obey at the step
-                                                            (the field's actuator latency applied)
-``diagnostics``             diagnostic_msgs/DiagnosticArray  ``mpc_controller: row controller``: status,
-                                                            command, solve time, deadline misses
-``mpc/predicted_path``      nav_msgs/msg/Path               frame ``odom``: predicted vehicle centre
-``mpc/reference_path``      nav_msgs/msg/Path               frame ``odom``: reference of the centre
-``sim/lettuce_truth``       visualization_msgs/MarkerArray  frame ``odom``: true heads (ns ``lettuce``)
-                                                            and weeds (ns ``weeds``), once at the start
-``camera/image_raw``        sensor_msgs/msg/Image           optional (``image_period_s`` > 0): bgr8,
-                                                            frame ``camera``, rendered at a reduced rate
-==========================  ==============================  ===========================================
+==========================  ===================================  ==================================
+topic                       type                                 content
+==========================  ===================================  ==================================
+``lettuce/detections``      geometry_msgs/msg/PoseArray          frame ``base_link``; one message
+                                                                 per camera frame (= control step)
+                                                                 also when empty; head centres
+``odom``                    nav_msgs/msg/Odometry                ``odom`` -> ``base_link``: the
+                                                                 true vehicle centre; twist =
+                                                                 forward speed, yaw rate (mean
+                                                                 over the following step)
+``track_command``           std_msgs/msg/Int8                    TrackCommand sent at the step
+                                                                 (STOP 0 LEFT 1 STRAIGHT 2 RIGHT 3)
+``tracks/state``            std_msgs/msg/Int8                    command the tracks obey at the
+                                                                 step (field's actuator latency)
+``diagnostics``             diagnostic_msgs/msg/DiagnosticArray  ``mpc_controller: controller``
+                                                                 (the node's format), every 1 s
+``mpc/predicted_path``      nav_msgs/msg/Path                    frame ``odom``, one per solve
+``mpc/reference_path``      nav_msgs/msg/Path                    frame ``odom``, one per solve
+``sim/lettuce_truth``       visualization_msgs/msg/MarkerArray   frame ``odom``, true heads and
+                                                                 weeds, every 1 s
+``camera/image_raw``        sensor_msgs/msg/Image                optional (``image_period_s``):
+                                                                 bgr8, frame ``camera``
+==========================  ===================================  ==================================
 
-Frames follow the package (and the paper): ``odom`` has x lateral (positive right), y along the
-row and z up (a right-handed frame); ``base_link`` has its origin at the vehicle centre, x to the
-right and y forward, so the base_link orientation in ``odom`` is a rotation by theta about +z
-(theta from the y axis, counter-clockwise positive). This is not REP-103's x-forward base_link;
-it is the package's topic contract (``lettuce/detections`` carries x right, y forward).
+Stamps: simulated time from 0 (as ``sim_vehicle`` stamps with ``publish_clock``): step k at
+t = k * Delta t is stamped ``round(t * 1e9)`` ns; header stamps equal the log times; a
+detection frame carries its image time (= the step's time in the simulator). The time origin,
+Delta t, the run's (effective) controller params YAML, the field (heads, start, conditions),
+the simulator settings and the run's metrics are in ``metadata.yaml`` ``custom_data`` (keys
+``lettuce_harvester.*``); ``complete`` / ``end_reason`` say whether the run finished.
 
-Stamps: simulated time t (s) is written as ``SIM_EPOCH_NS + round(t * 1e9)`` (a fixed origin,
-2026-01-01T00:00:00Z, so bags are byte-for-byte reproducible); header stamps equal the log
-times. Step k is at t = k * Delta t; a detection frame is stamped with its image time (= the
-step's time in the simulator). The origin and Delta t are in ``metadata.yaml``
-``custom_data`` (keys ``lettuce_harvester.*``) together with the run's controller params
-(params YAML), field (heads, start, conditions), simulator settings and metrics.
-
-What a run writes and where it comes from: poses, tips, commands and statuses are the RunLog;
-the camera frames are not part of the RunLog, so they are regenerated by a camera built exactly
-as ``simulate`` built it (same field, config and seed, so the same noise and false positives)
-and then *verified*: a fresh controller fed the regenerated frames at the logged poses must
-issue the logged commands (a solve that hit its time budget makes the result timing-dependent;
-that is accepted and noted). Pass ``sim`` (the run's SimConfig) for runs with a seed or camera
-other than the defaults; a verification failure raises RecordError instead of writing a bag
-that lies. With ``keep_outputs=True`` the predicted/reference paths and per-step solve details
-are written; without, the paths are omitted and solve times come from the controller's stats.
+Where the content comes from: poses, tips, commands and statuses are the RunLog. The camera
+frames are not part of the RunLog, so they are regenerated by a camera built exactly as
+``simulate`` built it (same field, config and seed, hence the same noise and false positives)
+and *verified*: a fresh controller fed the regenerated frames at the logged poses must issue
+the logged commands (a solve that hit its wall-clock budget makes that timing-dependent; it
+is accepted and noted). Pass ``sim`` (the run's SimConfig) for runs with a seed or camera other
+than the defaults; a failed verification raises RecordError instead of writing a bag that
+lies. Paths need ``simulate(..., keep_outputs=True)``; without outputs they are omitted and the
+solve times come from the controller's stats. ``tracks/state`` applies the field's latency as
+DirectActuators does (with ``--can virtual`` the emulated ECU's own timing is not logged).
 """
 
 from __future__ import annotations
@@ -73,9 +69,9 @@ from ..control.geometry import Pose
 from ..sim.config import SimConfig
 from ..sim.field import Field
 from ..sim.runner import SimResult, make_camera
-from .bag_io import BagError, BagWriter, ns_to_stamp, typestore, yaw_quaternion
+from .bag_io import BagError, BagWriter, typestore
 
-SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z
+SIM_EPOCH_NS = 0  # simulated time from 0, as sim_vehicle stamps with publish_clock
 FRAME_ODOM = "odom"
 FRAME_BASE = "base_link"
 FRAME_CAMERA = "camera"
@@ -103,7 +99,7 @@ TYPES: dict[str, str] = {
     T_REF: "nav_msgs/msg/Path",
     T_IMAGE: "sensor_msgs/msg/Image",
 }
-DIAG_NAME = "mpc_controller: row controller"
+NODE_MPC = "mpc_controller"
 
 
 class RecordError(BagError):
@@ -119,94 +115,43 @@ def stamp_ns(t_s: float, origin_ns: int = SIM_EPOCH_NS) -> int:
 
 
 class Msgs:
-    """Builds rosbags message objects (ROS 2 Jazzy types) from core values."""
+    """Builds rosbags message objects (ROS 2 Jazzy) through the nodes' conversions
+    (``nodes/conversions.py``: REP-103 on the wire), so a recorded bag carries exactly what
+    the rclpy nodes publish."""
 
     def __init__(self) -> None:
-        self.T = typestore().types
+        from ..nodes import conversions as cv
 
-    def header(self, t_ns: int, frame: str) -> Any:
-        return self.T["std_msgs/msg/Header"](stamp=ns_to_stamp(t_ns), frame_id=frame)
+        self.cv = cv
+        self.f = cv.RosbagsFactory(typestore())
 
-    def pose(self, x: float, y: float, theta: float = 0.0) -> Any:
-        qx, qy, qz, qw = yaw_quaternion(theta)
-        return self.T["geometry_msgs/msg/Pose"](
-            position=self.T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
-            orientation=self.T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
-
-    def vector(self, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
-        return self.T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
+    def stamp(self, t_ns: int) -> Any:
+        return self.cv.ns_to_stamp(self.f, t_ns)
 
     def pose_array(self, t_ns: int, points: np.ndarray) -> Any:
-        """Detections: (n, 2) vehicle-frame head centres (m) -> PoseArray in base_link."""
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        return self.T["geometry_msgs/msg/PoseArray"](
-            header=self.header(t_ns, FRAME_BASE), poses=[self.pose(x, y) for x, y in pts])
+        """Detections: (n, 2) core vehicle-frame head centres (m) -> PoseArray in base_link."""
+        return self.cv.detections_to_pose_array(self.f, points, self.stamp(t_ns), FRAME_BASE)
 
     def odometry(self, t_ns: int, pose: Pose, v_mps: float, omega_rps: float) -> Any:
-        T = self.T
-        cov = np.zeros(36, dtype=np.float64)
-        return T["nav_msgs/msg/Odometry"](
-            header=self.header(t_ns, FRAME_ODOM), child_frame_id=FRAME_BASE,
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                pose=self.pose(pose.x, pose.y, pose.theta), covariance=cov),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](linear=self.vector(0.0, v_mps),
-                                                   angular=self.vector(0.0, 0.0, omega_rps)),
-                covariance=cov.copy()))
+        return self.cv.pose_to_odometry(self.f, pose, self.stamp(t_ns), v_mps, omega_rps,
+                                        FRAME_ODOM, FRAME_BASE)
 
     def int8(self, value: int) -> Any:
-        return self.T["std_msgs/msg/Int8"](data=int(value))
+        return self.cv.command_to_int8(self.f, value)
 
-    def diagnostics(self, t_ns: int, level: int, message: str,
-                    values: dict[str, str]) -> Any:
-        T = self.T
-        status = T["diagnostic_msgs/msg/DiagnosticStatus"](
-            level=int(level), name=DIAG_NAME, message=message, hardware_id="lettuce_harvester",
-            values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=str(v))
-                    for k, v in values.items()])
-        return T["diagnostic_msgs/msg/DiagnosticArray"](header=self.header(t_ns, ""),
-                                                        status=[status])
+    def diagnostics(self, t_ns: int, statuses: list[Any]) -> Any:
+        return self.cv.diagnostic_array(self.f, self.stamp(t_ns), statuses)
 
-    def path(self, t_ns: int, xy: np.ndarray) -> Any:
-        """(n, 2) field-frame points -> Path in odom; orientation along the segments."""
-        T = self.T
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        d = np.diff(xy, axis=0)
-        th = [math.atan2(-dx, dy) for dx, dy in d] if len(d) else []
-        th = th + th[-1:] if th else [0.0] * len(xy)
-        hdr = self.header(t_ns, FRAME_ODOM)
-        return T["nav_msgs/msg/Path"](header=hdr, poses=[
-            T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=self.pose(x, y, a))
-            for (x, y), a in zip(xy, th, strict=True)])
+    def path(self, t_ns: int, xy: np.ndarray, dt_s: float) -> Any:
+        """(n, 2) core field points, pose k stamped t + k * dt_s -> Path in odom."""
+        return self.cv.path_msg(self.f, xy, t_ns * 1e-9, dt_s, FRAME_ODOM)
 
     def markers(self, t_ns: int, heads: np.ndarray, weeds: np.ndarray) -> Any:
-        T = self.T
-        out = []
-        for ns, pts, rgba, d in (("lettuce", heads, (0.1, 0.8, 0.1, 1.0), 0.05),
-                                 ("weeds", weeds, (0.6, 0.6, 0.1, 1.0), 0.03)):
-            for i, (x, y) in enumerate(np.asarray(pts, dtype=float).reshape(-1, 2)):
-                out.append(T["visualization_msgs/msg/Marker"](
-                    header=self.header(t_ns, FRAME_ODOM), ns=ns, id=i, type=2, action=0,
-                    pose=self.pose(x, y), scale=self.vector(d, d, d),
-                    color=T["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2],
-                                                      a=rgba[3]),
-                    lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
-                    frame_locked=False, points=[], colors=[], texture_resource="",
-                    texture=T["sensor_msgs/msg/CompressedImage"](
-                        header=self.header(t_ns, ""), format="",
-                        data=np.zeros(0, dtype=np.uint8)),
-                    uv_coordinates=[], text="", mesh_resource="",
-                    mesh_file=T["visualization_msgs/msg/MeshFile"](
-                        filename="", data=np.zeros(0, dtype=np.uint8)),
-                    mesh_use_embedded_materials=False))
-        return T["visualization_msgs/msg/MarkerArray"](markers=out)
+        return self.cv.truth_markers(self.f, heads, weeds, self.stamp(t_ns), FRAME_ODOM)
 
     def image(self, t_ns: int, bgr: np.ndarray) -> Any:
-        img = np.ascontiguousarray(bgr, dtype=np.uint8)
-        h, w = img.shape[:2]
-        return self.T["sensor_msgs/msg/Image"](
-            header=self.header(t_ns, FRAME_CAMERA), height=h, width=w, encoding="bgr8",
-            is_bigendian=0, step=3 * w, data=img.reshape(-1))
+        return self.cv.array_to_image(self.f, np.ascontiguousarray(bgr, dtype=np.uint8),
+                                      "bgr8", self.stamp(t_ns), FRAME_CAMERA)
 
 
 # ----------------------------------------------------------------- what the run saw and did
@@ -321,18 +266,49 @@ class RecordSummary:
     complete: bool
 
 
+def _diag_status(k: int, log: Any, result: SimResult, solve: list[float | None],
+                 dets: Sequence[Detections], window: Any, since: int) -> tuple[Any, int]:
+    """The controller's DiagStatus after step k, as the mpc_controller node reports it
+    (``nodes/diagnostics.mpc_status``): counters since the start, solve-time window."""
+    from ..control.controller import ControllerStats
+    from ..nodes import diagnostics as diag
+
+    dt = result.config.mpc.control_period_s
+    st = ControllerStats(steps=k + 1)
+    outs = log.outputs
+    for j in range(k + 1):
+        if solve[j] is not None:
+            st.solves += 1
+            budget = bool(outs and outs[j].plan is not None
+                          and outs[j].plan.result.budget_exceeded)
+            st.budget_exceeded += int(budget)
+            st.deadline_misses += int(budget or solve[j] > 1000.0 * dt)
+        st.detections += len(dets[j].points)
+        st.invalid_poses += int(log.status[j] == "invalid_pose")
+    recent = st.deadline_misses - since
+    extra = {"frames": k + 1, "superseded_frames": 0, "recent_problems": recent}
+    return diag.mpc_status(NODE_MPC, log.status[k], TrackCommand(log.command[k]).name, st,
+                           result.controller.gate.rejected if k == log.steps - 1 else 0, {},
+                           extra, window.summary("solve")), st.deadline_misses
+
+
 def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
                sim: SimConfig | None = None, image_period_s: float = 0.0,
-               verify: bool = True) -> RecordSummary:
+               verify: bool = True, diagnostics_period_s: float = 1.0,
+               truth_period_s: float = 1.0) -> RecordSummary:
     """Write ``result`` (from ``simulate``, ideally with ``keep_outputs=True``) as a rosbag2
     at ``path`` (a new folder) with ``storage`` 'mcap' or 'sqlite3'.
 
     ``sim`` is the run's simulator configuration (default: ``SimConfig()``, i.e. seed 0 and the
     ideal camera, what the CLI uses without --seed/--camera); it is needed to regenerate the
     camera frames. ``image_period_s`` > 0 adds rendered ``camera/image_raw`` frames every that
-    many seconds (needs OpenCV). Raises RecordError when the regenerated frames do not
+    many seconds (needs OpenCV). Diagnostics and truth markers are published every
+    ``diagnostics_period_s`` / ``truth_period_s`` seconds of simulated time (the nodes'
+    defaults) and after the last step. Raises RecordError when the regenerated frames do not
     reproduce the run; an incomplete run is recorded and marked incomplete in the metadata.
     """
+    from ..nodes.diagnostics import TimeWindow
+
     path = Path(path)
     sim = sim or SimConfig()
     log, cfg, fld = result.log, result.config, result.log.field
@@ -346,11 +322,13 @@ def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
             f"'{sim.sim.camera}' do not reproduce the run ({ver.text()}); pass the run's "
             "SimConfig as record_run(..., sim=...)")
     dt = cfg.mpc.control_period_s
+    dtau = cfg.mpc.dtau_s
     m = Msgs()
     states = tracks_state(log.t, log.command, fld.conditions.actuator_latency)
     solve = solve_times_per_step(result)
     vel = _velocities(log.pose, dt)
     images = _images(fld, sim, log, image_period_s) if image_period_s > 0.0 else []
+    window = TimeWindow()
     with BagWriter(path, storage) as w:
         for topic in (T_DETECTIONS, T_ODOM, T_COMMAND, T_STATE, T_DIAG, T_TRUTH):
             w.add(topic, TYPES[topic])
@@ -359,40 +337,32 @@ def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
             w.add(T_REF, TYPES[T_REF])
         if images:
             w.add(T_IMAGE, TYPES[T_IMAGE])
-        t0 = stamp_ns(0.0)
-        w.write(T_TRUTH, t0, m.markers(t0, fld.lettuce, fld.weeds))
         img_iter = iter(images)
         nxt = next(img_iter, None)
-        misses = 0
+        next_diag, next_truth, misses = 0.0, 0.0, 0
         for k in range(log.steps):
             tk = stamp_ns(log.t[k])
-            pose = log.pose[k]
-            w.write(T_ODOM, tk, m.odometry(tk, pose, *vel[k]))
+            if log.t[k] + 1e-9 >= next_truth:
+                w.write(T_TRUTH, tk, m.markers(tk, fld.lettuce, fld.weeds))
+                next_truth += truth_period_s
+            w.write(T_ODOM, tk, m.odometry(tk, log.pose[k], *vel[k]))
             if nxt is not None and nxt[0] == k:
                 w.write(T_IMAGE, tk, m.image(tk, nxt[1]))
                 nxt = next(img_iter, None)
-            w.write(T_DETECTIONS, stamp_ns(dets[k].stamp_s), m.pose_array(
-                stamp_ns(dets[k].stamp_s), dets[k].points))
+            td = stamp_ns(dets[k].stamp_s)
+            w.write(T_DETECTIONS, td, m.pose_array(td, dets[k].points))
             w.write(T_COMMAND, tk, m.int8(log.command[k]))
             w.write(T_STATE, tk, m.int8(states[k]))
             out = log.outputs[k] if log.outputs else None
-            budget = bool(out is not None and out.plan is not None
-                          and out.plan.result.budget_exceeded)
-            if budget or (solve[k] is not None and solve[k] > 1000.0 * dt):
-                misses += 1
-            status = log.status[k]
-            level = {"tracking": 0, "blind": 1, "end_of_row": 1}.get(status, 2)
-            vals = {"status": status, "command": TrackCommand(log.command[k]).name,
-                    "solve_time_ms": "" if solve[k] is None else f"{solve[k]:.4f}",
-                    "budget_exceeded": str(budget).lower(), "deadline_misses": str(misses),
-                    "t_s": f"{log.t[k]:.6f}"}
-            if out is not None:
-                vals["heads_ahead"] = str(len(out.heads))
-            w.write(T_DIAG, tk, m.diagnostics(tk, level, status, vals))
             if out is not None and out.plan is not None:
-                w.write(T_PRED, tk, m.path(tk, out.plan.predicted))
-                w.write(T_REF, tk, m.path(tk, out.plan.reference.centre))
-        metrics = {k: v for k, v in result.metrics.items()}
+                w.write(T_PRED, tk, m.path(tk, out.plan.predicted, dtau))
+                w.write(T_REF, tk, m.path(tk, out.plan.reference.centre, dtau))
+            if solve[k] is not None:
+                window.add(solve[k])
+            if log.t[k] + dt + 1e-9 >= next_diag or k == log.steps - 1:
+                status, misses = _diag_status(k, log, result, solve, dets, window, misses)
+                w.write(T_DIAG, tk, m.diagnostics(tk, [status]))
+                next_diag += diagnostics_period_s
         custom = {
             "format": FORMAT_VERSION,
             "recorder": "lettuce-harvester simulate",
@@ -404,7 +374,7 @@ def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
             "params": cfg.to_params_yaml(),
             "field": _field_yaml(fld),
             "sim": _sim_yaml(sim),
-            "metrics": json.dumps(metrics),
+            "metrics": json.dumps(result.metrics),
         }
         for key, value in custom.items():
             w.set_custom(CUSTOM + key, value)

@@ -50,7 +50,7 @@ from ..perception.tracking import HeadTracker
 from ..sim.config import SimConfig, SimParams
 from ..sim.field import Conditions, Field, field_from_dict
 from ..tools.metrics import command_changes, d_lc, run_metrics, summarise_times
-from .bag_io import BagError, quaternion_yaw, read_topics, stamp_to_ns
+from .bag_io import BagError, read_topics, stamp_to_ns
 from .bag_record import CUSTOM, T_COMMAND, T_DETECTIONS, T_DIAG, T_ODOM, T_STATE, T_TRUTH, TYPES
 
 EPS_S = 1e-6  # s: stamps closer than this count as the same instant
@@ -73,7 +73,7 @@ class BagRun:
     cmd: np.ndarray | None = None  # (M,) TrackCommand values
     state_t: np.ndarray | None = None
     state: np.ndarray | None = None
-    solve_ms: list[float] = field(default_factory=list)  # from diagnostics
+    solve_windows: list[dict[str, float]] = field(default_factory=list)  # diagnostics
     truth_heads: np.ndarray | None = None  # (n, 2) from sim/lettuce_truth
     truth_weeds: np.ndarray | None = None
     custom: dict[str, str] = field(default_factory=dict)
@@ -101,6 +101,22 @@ class BagRun:
         a, b = self.odom[i - 1], self.odom[i]
         return Pose(*(float(v) for v in a + f * (b - a)))
 
+    def recorded_solve_ms(self) -> dict[str, float | None]:
+        """Solve times of the recorded run (ms): the simulator's own summary when it stored
+        its metrics, else from the controller's diagnostics windows (mean of the window means,
+        the largest window p99 and max; no median)."""
+        text = self.custom.get(CUSTOM + "metrics")
+        if text:
+            st = json.loads(text).get("solve_time_ms")
+            if isinstance(st, dict):
+                return {k: st.get(k) for k in ("mean", "p50", "p99", "max")}
+        w = [x for x in self.solve_windows if x.get("solve_max_ms", 0.0) > 0.0]
+        if not w:
+            return {"mean": None, "p50": None, "p99": None, "max": None}
+        return {"mean": sum(x.get("solve_mean_ms", 0.0) for x in w) / len(w), "p50": None,
+                "p99": max(x.get("solve_p99_ms", 0.0) for x in w),
+                "max": max(x.get("solve_max_ms", 0.0) for x in w)}
+
     def command_at(self, t: float) -> int | None:
         """The recorded command in force at t (the latest sent at or before t)."""
         if self.cmd_t is None or self.cmd is None:
@@ -109,9 +125,19 @@ class BagRun:
         return None if i < 0 else int(self.cmd[i])
 
 
-def _points(msg: Any) -> np.ndarray:
-    return np.array([(p.position.x, p.position.y) for p in msg.poses],
-                    dtype=float).reshape(-1, 2)
+def _ros_xy(points: Any) -> np.ndarray:
+    return np.array([(p.x, p.y) for p in points], dtype=float).reshape(-1, 2)
+
+
+def _convert(path: Path, topic: str, i: int, fn: Any, *args: Any) -> Any:
+    """Run a nodes/conversions reader; its ConversionError becomes a BagError naming the
+    message."""
+    from ..nodes.conversions import ConversionError
+
+    try:
+        return fn(*args)
+    except ConversionError as exc:
+        raise BagError(f"{path}: message {i + 1} on {topic} is unusable ({exc})") from None
 
 
 def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
@@ -129,8 +155,10 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
     if not msgs[T_DETECTIONS]:
         raise BagError(f"{p}: topic {bm.resolved[T_DETECTIONS]} holds no messages; a replay "
                        "needs camera detections")
-    frames = {m.header.frame_id for _, m in msgs[T_DETECTIONS]}
-    if frames - {"base_link", ""} and not any(f.endswith("base_link") for f in frames):
+    from ..nodes import conversions as cv
+
+    frames = {m.header.frame_id.strip("/") for _, m in msgs[T_DETECTIONS]}
+    if not all(f == "base_link" or f.endswith("/base_link") for f in frames):
         raise BagError(f"{p}: detections are in frame(s) {sorted(frames)}; expected base_link")
     custom = bm.custom
     odom_ns = np.array([stamp_to_ns(m.header.stamp) for _, m in odom], dtype=np.int64)
@@ -144,31 +172,41 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
     def rel(ns: Any) -> np.ndarray:
         return (np.asarray(ns, dtype=np.int64) - origin) / 1e9
 
-    pose = np.array([(m.pose.pose.position.x, m.pose.pose.position.y,
-                      quaternion_yaw(m.pose.pose.orientation.x, m.pose.pose.orientation.y,
-                                     m.pose.pose.orientation.z, m.pose.pose.orientation.w))
-                     for _, m in odom], dtype=float)
+    t_odom = bm.resolved[T_ODOM]
+    pose = np.array([_convert(p, t_odom, i, cv.odometry_to_pose, m, None)[1]
+                     for i, (_, m) in enumerate(odom)], dtype=float).reshape(-1, 3)
+    dets = [cv.rep103_to_vehicle(_ros_xy(q.position for q in m.poses))
+            for _, m in msgs[T_DETECTIONS]]
     run = BagRun(p, origin, rel(odom_ns), pose,
-                 rel([stamp_to_ns(m.header.stamp) for _, m in msgs[T_DETECTIONS]]),
-                 [_points(m) for _, m in msgs[T_DETECTIONS]], custom=dict(custom))
+                 rel([stamp_to_ns(m.header.stamp) for _, m in msgs[T_DETECTIONS]]), dets,
+                 custom=dict(custom))
     if msgs.get(T_COMMAND):
+        t_cmd = bm.resolved[T_COMMAND]
         run.cmd_t = rel([t for t, _ in msgs[T_COMMAND]])
-        run.cmd = np.array([m.data for _, m in msgs[T_COMMAND]], dtype=int)
+        run.cmd = np.array([int(_convert(p, t_cmd, i, cv.int8_to_command, m))
+                            for i, (_, m) in enumerate(msgs[T_COMMAND])], dtype=int)
     if msgs.get(T_STATE):
         run.state_t = rel([t for t, _ in msgs[T_STATE]])
         run.state = np.array([m.data for _, m in msgs[T_STATE]], dtype=int)
     for _, m in msgs.get(T_DIAG, []):
-        for st in m.status:
-            if st.name.endswith("row controller"):
-                v = {kv.key: kv.value for kv in st.values}.get("solve_time_ms", "")
-                if v:
-                    run.solve_ms.append(float(v))
+        for st in cv.diagnostic_array_to_statuses(m):
+            if st.name.endswith(": controller"):
+                vals = {}
+                for k in ("solve_mean_ms", "solve_p99_ms", "solve_max_ms"):
+                    try:
+                        vals[k] = float(st.values.get(k, ""))
+                    except ValueError:
+                        continue
+                run.solve_windows.append(vals)
     if msgs.get(T_TRUTH):
         marks = msgs[T_TRUTH][-1][1].markers
-        run.truth_heads = np.array([(mk.pose.position.x, mk.pose.position.y) for mk in marks
-                                    if mk.ns == "lettuce"], dtype=float).reshape(-1, 2)
-        run.truth_weeds = np.array([(mk.pose.position.x, mk.pose.position.y) for mk in marks
-                                    if mk.ns == "weeds"], dtype=float).reshape(-1, 2)
+
+        def plants(ns: str) -> np.ndarray:
+            pts = [_ros_xy(mk.points) if len(mk.points) else _ros_xy([mk.pose.position])
+                   for mk in marks if mk.ns == ns]
+            return cv.rep103_to_vehicle(np.vstack(pts) if pts else np.zeros((0, 2)))
+
+        run.truth_heads, run.truth_weeds = plants("lettuce"), plants("weeds")
     return run
 
 
@@ -269,7 +307,8 @@ class OpenLoopResult:
             k = j + 1
         return out
 
-    def summary(self, recorded_solve_ms: list[float]) -> dict[str, Any]:
+    def summary(self, recorded_solve_ms: dict[str, float | None] | None = None
+                ) -> dict[str, Any]:
         n = int(self.compared.sum())
         rec = self.recorded[self.compared]
         return {"steps": len(self.t), "compared": n, "differ": int(self.differ.sum()),
@@ -280,7 +319,7 @@ class OpenLoopResult:
                 "command_changes_new": command_changes(list(self.new)),
                 "command_changes_recorded": command_changes(list(rec)),
                 "solve_time_ms_new": summarise_times(self.solve_ms),
-                "solve_time_ms_recorded": summarise_times(recorded_solve_ms),
+                "solve_time_ms_recorded": dict(recorded_solve_ms or {}),
                 "deadline_misses_new": self.deadline_misses,
                 "frames_used": self.frames_used, "frames_skipped": self.frames_skipped,
                 "complete": self.complete}
@@ -432,7 +471,8 @@ def recorded_metrics(run: BagRun, heads: np.ndarray, cfg: ControllerConfig) -> t
     tips = np.array([tip_position(Pose(*p), d_h) for p in run.odom]).reshape(-1, 2)
     cmds = [] if run.cmd is None else [int(c) for c in run.cmd]
     steps = len(cmds) if cmds else len(run.odom_t)
-    m = run_metrics(tips, heads, cmds, run.solve_ms, steps, run.duration_s, 0.0)
+    m = run_metrics(tips, heads, cmds, [], steps, run.duration_s, 0.0)
+    m["solve_time_ms"] = run.recorded_solve_ms()
     return m, tips
 
 
@@ -477,7 +517,7 @@ class ReplayReport:
     config: ControllerConfig
     open_loop: OpenLoopResult | None = None
     closed_loop: ClosedLoopResult | None = None
-    recorded_solve_ms: list[float] = field(default_factory=list)
+    recorded_solve_ms: dict[str, float | None] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -500,7 +540,7 @@ def replay(bag: str | Path, params_file: str | Path | None = None,
         raise ValueError(f"mode {mode!r} must be open, closed or both")
     run = load_bag_run(bag, need_commands=mode in ("open", "both"))
     cfg, src = replay_config(run, params_file, overrides)
-    rep = ReplayReport(Path(bag), src, cfg, recorded_solve_ms=run.solve_ms)
+    rep = ReplayReport(Path(bag), src, cfg, recorded_solve_ms=run.recorded_solve_ms())
     if run.recorded_complete is False:
         rep.notes.append("the recorded run is marked incomplete: results cover a partial run")
     if mode in ("open", "both"):
@@ -520,9 +560,13 @@ def format_report(rep: ReplayReport) -> str:
                      f"{s['command_changes_recorded']} recorded -> {s['command_changes_new']} "
                      f"new; frames used {s['frames_used']}, skipped {s['frames_skipped']}")
         sn, sr = s["solve_time_ms_new"], s["solve_time_ms_recorded"]
-        lines.append(f"  solve ms p50/p99/max: new {sn['p50']:.2f}/{sn['p99']:.2f}/"
-                     f"{sn['max']:.2f}, recorded {sr['p50']:.2f}/{sr['p99']:.2f}/"
-                     f"{sr['max']:.2f}; deadline misses new {s['deadline_misses_new']}")
+
+        def ms3(d: dict[str, Any]) -> str:
+            return "/".join("-" if d.get(k) is None else f"{d[k]:.2f}"
+                            for k in ("p50", "p99", "max"))
+
+        lines.append(f"  solve ms p50/p99/max: new {ms3(sn)}, recorded {ms3(sr)}; deadline "
+                     f"misses new {s['deadline_misses_new']}")
         for seg in s["segments"][:10]:
             lines.append(f"  differ t {seg['t0_s']:.2f}-{seg['t1_s']:.2f} s, tip y "
                          f"{seg['y0_m']:.3f}-{seg['y1_m']:.3f} m: recorded "

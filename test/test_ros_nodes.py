@@ -1,0 +1,372 @@
+"""The four rclpy nodes on ROS 2 Jazzy: start, declare, refuse, run the loop (needs rclpy).
+
+Each test class gets its own ``rclpy.context.Context`` (``rclpy.init(context=ctx)``), every
+node is created with ``context=ctx``, and everything spins in one SingleThreadedExecutor with
+``spin_once`` loops bounded by wall-clock deadlines (generous: CI machines are slow).
+CAN runs on python-can virtual buses with per-test channels (same process).
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from lettuce_harvester.control.commands import TrackCommand
+from lettuce_harvester.control.geometry import Pose
+from lettuce_harvester.nodes import conversions as cv
+from lettuce_harvester.sim.field import Field, save_field
+
+rclpy = pytest.importorskip("rclpy", reason="rclpy not installed: ROS 2 Jazzy tests run on a "
+                            "ROS machine")
+
+if rclpy is not None:  # ROS imports after the skip above (present wherever rclpy is)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseArray
+    from nav_msgs.msg import Odometry
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Bool, Int8
+
+    from lettuce_harvester.nodes.camera_node import CameraNode
+    from lettuce_harvester.nodes.can_bridge_node import CanBridgeNode
+    from lettuce_harvester.nodes.mpc_node import MpcControllerNode
+    from lettuce_harvester.nodes.ros_common import COMMAND_QOS, SENSOR_QOS, RclpyFactory
+    from lettuce_harvester.nodes.sim_vehicle_node import SimVehicleNode
+
+F = RclpyFactory()
+
+
+def params(**values: Any) -> list[Parameter]:
+    """parameter_overrides from keyword arguments (``__`` stands for ``.``)."""
+    return [Parameter(k.replace("__", "."), value=v) for k, v in values.items()]
+
+
+@pytest.fixture(scope="class")
+def ctx() -> Any:
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool],
+               timeout_s: float) -> bool:
+    """spin_once until ``done()`` or ``timeout_s`` of wall time; the final ``done()``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return done()
+
+
+class Probe:
+    """A helper node that records what arrives on some topics."""
+
+    def __init__(self, ctx: Context, name: str = "probe") -> None:
+        self.node = Node(name, context=ctx)
+        self.got: dict[str, list[Any]] = {}
+
+    def listen(self, msg_type: type, topic: str, qos: Any) -> list[Any]:
+        box: list[Any] = []
+        self.got[topic] = box
+        self.node.create_subscription(msg_type, topic, box.append, qos)
+        return box
+
+
+# ============================================================================ parameters
+
+
+@pytest.mark.usefixtures("ctx")
+class TestNodesDeclareAndRefuse:
+    def _make(self, ctx: Context, kind: str) -> Node:
+        channel = f"t-{uuid.uuid4().hex}"
+        if kind == "camera":
+            return CameraNode(context=ctx)
+        if kind == "mpc":
+            return MpcControllerNode(context=ctx)
+        if kind == "bridge":
+            return CanBridgeNode(context=ctx, parameter_overrides=params(
+                bus__interface="virtual", bus__channel=channel))
+        return SimVehicleNode(context=ctx, parameter_overrides=params(
+            sim__actuators="virtual", node__can_channel=channel))
+
+    @pytest.mark.parametrize("kind,name,bad,range_text", [
+        ("camera", "detector.min_confidence", 2.0, "1.0"),
+        ("camera", "node.diagnostics_period_s", 0.0, "0.05"),
+        ("mpc", "mpc.horizon_steps", 0, "30"),
+        ("mpc", "node.odom_timeout_s", 100.0, "10.0"),
+        ("bridge", "bridge.period_s", 5.0, "1.0"),
+        ("sim", "node.step_s", 0.0, "0.001"),
+    ])
+    def test_declares_and_refuses_out_of_range(self, ctx: Context, kind: str, name: str,
+                                               bad: Any, range_text: str) -> None:
+        node = self._make(ctx, kind)
+        try:
+            assert node.has_parameter(name)
+            for spec in node.params.table.specs.values():
+                assert node.has_parameter(spec.name), spec.name
+            d = node.describe_parameter(name)
+            assert d.description and d.additional_constraints
+            assert d.floating_point_range or d.integer_range
+            result = node.set_parameters([Parameter(name, value=bad)])[0]
+            assert not result.successful
+            assert range_text in result.reason, result.reason
+        finally:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+
+    def test_choice_list_and_cross_field_checks_name_the_range(self, ctx: Context) -> None:
+        node = MpcControllerNode(context=ctx)
+        try:
+            r = node.set_parameters([Parameter("mpc.solver", value="magic")])[0]
+            assert not r.successful and "'sphere'" in r.reason
+            r = node.set_parameters([Parameter("mpc.q", value=[1.0, 2.0, 3.0])])[0]
+            assert not r.successful and "list of 2" in r.reason
+            r = node.set_parameters([Parameter("mpc.q", value=[1.0, -2.0])])[0]
+            assert not r.successful and "[0.0, 1000000.0]" in r.reason
+            r = node.set_parameters_atomically([Parameter("window.offset_m", value=-1.0),
+                                                Parameter("window.length_m", value=0.5)])
+            assert not r.successful and "window" in r.reason
+            assert node.get_parameter("mpc.solver").value == "sphere"
+        finally:
+            node.destroy_node()
+
+    def test_live_change_is_applied_at_the_next_period(self, ctx: Context) -> None:
+        node = MpcControllerNode(context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        try:
+            r = node.set_parameters([Parameter("mpc.horizon_steps", value=8),
+                                     Parameter("mpc.switch_penalty", value=0.5)])
+            assert all(x.successful for x in r)
+            assert spin_until(executor, lambda: node.core.config.controller.mpc.horizon_steps
+                              == 8, 5.0)
+            assert node.core.config.controller.mpc.switch_penalty == 0.5
+            steps = node.core.controller.stats.steps
+            r = node.set_parameters([Parameter("mpc.control_period_s", value=0.02)])[0]
+            assert r.successful
+            assert spin_until(executor, lambda: node.core.controller.stats.steps > steps + 20,
+                              5.0)
+            assert node.core.counters["missed_periods"] < 5
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+
+    def test_bad_params_file_value_stops_the_node(self, ctx: Context) -> None:
+        from rclpy.exceptions import InvalidParameterValueException
+
+        with pytest.raises(InvalidParameterValueException):
+            MpcControllerNode(context=ctx, parameter_overrides=params(mpc__horizon_steps=99))
+
+
+# ============================================================================ single nodes
+
+
+@pytest.mark.usefixtures("ctx")
+class TestSingleNodes:
+    def test_mpc_stops_on_stale_detections_and_counts_malformed(self, ctx: Context) -> None:
+        node = MpcControllerNode(context=ctx, parameter_overrides=params(
+            node__detections_timeout_s=0.3))
+        probe = Probe(ctx, "mpc_probe")
+        cmds = probe.listen(Int8, "track_command", COMMAND_QOS)
+        odom_pub = probe.node.create_publisher(Odometry, "odom", 10)
+        det_pub = probe.node.create_publisher(PoseArray, "lettuce/detections", 10)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        try:
+            assert spin_until(executor, lambda: len(cmds) >= 3, 10.0)
+            assert all(m.data == TrackCommand.STOP for m in cmds)  # waiting for inputs
+            y = [0.0]
+
+            def feed(with_detections: bool) -> None:
+                now = probe.node.get_clock().now().to_msg()
+                y[0] += 0.002
+                odom_pub.publish(cv.pose_to_odometry(F, Pose(0.0, y[0], 0.0), now))
+                if with_detections:
+                    det_pub.publish(cv.detections_to_pose_array(
+                        F, np.array([[0.0, 1.1 - y[0]]]), now))
+
+            timer = probe.node.create_timer(0.04, lambda: feed(True))
+            cmds.clear()
+            assert spin_until(executor, lambda: any(m.data != TrackCommand.STOP for m in cmds),
+                              10.0)
+            probe.node.destroy_timer(timer)
+            timer = probe.node.create_timer(0.04, lambda: feed(False))
+            assert spin_until(executor, lambda: node.core.last is not None
+                              and node.core.last.status == "stale_detections", 10.0)
+            cmds.clear()
+            assert spin_until(executor, lambda: len(cmds) >= 3, 5.0)
+            assert all(m.data == TrackCommand.STOP for m in cmds[-3:])
+            bad = cv.pose_to_odometry(F, Pose(0.0, 0.0, 0.0),
+                                      probe.node.get_clock().now().to_msg())
+            bad.pose.pose.position.x = float("nan")
+            odom_pub.publish(bad)
+            assert spin_until(executor, lambda: node.core.rejected.get("odom_nonfinite", 0) >= 1,
+                              5.0)
+            steps = node.core.controller.stats.steps + node.core.counters["waiting_periods"]
+            assert spin_until(executor, lambda: node.core.controller.stats.steps
+                              + node.core.counters["waiting_periods"]
+                              + node.core.counters["stale_detections_periods"] > steps + 5, 5.0)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()
+
+    def test_camera_node_publishes_heads_with_the_image_stamp(self, ctx: Context) -> None:
+        from lettuce_harvester.perception.camera_model import CameraModel
+        from lettuce_harvester.sim.camera_render import SceneRenderer
+        from lettuce_harvester.sim.scenarios import paper
+
+        node = CameraNode(context=ctx)
+        probe = Probe(ctx, "camera_probe")
+        dets = probe.listen(PoseArray, "lettuce/detections", SENSOR_QOS)
+        img_pub = probe.node.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        frame = SceneRenderer(paper(), CameraModel(), seed=1).render(Pose(0.31, 0.2, 0.0))
+        stamp = F.new("builtin_interfaces/msg/Time", sec=1_700_000_000, nanosec=123_456_789)
+        try:
+            def send() -> None:
+                img_pub.publish(cv.array_to_image(F, frame.image, "bgr8", stamp, "camera"))
+
+            timer = probe.node.create_timer(0.2, send)
+            assert spin_until(executor, lambda: len(dets) >= 1, 20.0)
+            probe.node.destroy_timer(timer)
+            msg = dets[0]
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_000,
+                                                                        123_456_789)
+            assert msg.header.frame_id == "base_link"
+            _, pts = cv.pose_array_to_points(msg)
+            truth = frame.truth.heads_vehicle[frame.truth.in_window]
+            for p in truth:
+                assert np.min(np.hypot(*(pts - p).T)) < 0.010
+            bad = cv.array_to_image(F, frame.image, "bgr8", stamp)
+            bad.encoding = "16UC1"
+            img_pub.publish(bad)
+            assert spin_until(executor, lambda: node.core.rejected.get("encoding", 0) >= 1, 5.0)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()
+
+    def test_bridge_lifecycle_and_e_stop(self, ctx: Context) -> None:
+        import can
+
+        from lettuce_harvester.can.protocol import HarvesterProtocol
+
+        channel = f"t-{uuid.uuid4().hex}"
+        node = CanBridgeNode(context=ctx, parameter_overrides=params(
+            bus__interface="virtual", bus__channel=channel, node__autostart=False))
+        listener = can.Bus(interface="virtual", channel=channel)
+        proto = HarvesterProtocol()
+        probe = Probe(ctx, "bridge_probe")
+        cmd_pub = probe.node.create_publisher(Int8, "track_command", COMMAND_QOS)
+        estop_pub = probe.node.create_publisher(Bool, "e_stop", COMMAND_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        seen: list[Any] = []
+
+        def drain() -> list[Any]:
+            while (m := listener.recv(0.0)) is not None:
+                seen.append(proto.decode(m))
+            return seen
+
+        try:
+            assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert drain() and all(f.command is TrackCommand.STOP for f in seen)
+            assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            timer = probe.node.create_timer(0.04, lambda: cmd_pub.publish(
+                F.new("std_msgs/msg/Int8", data=int(TrackCommand.LEFT))))
+            assert spin_until(executor, lambda: any(
+                getattr(f, "command", None) is TrackCommand.LEFT for f in drain()), 10.0)
+            estop_pub.publish(F.new("std_msgs/msg/Bool", data=True))
+            seen.clear()
+            assert spin_until(executor, lambda: node.core.bridge.estop.latched, 5.0)
+            seen.clear()
+            spin_until(executor, lambda: len(drain()) >= 5, 5.0)
+            assert all(f.command is TrackCommand.STOP for f in seen)
+            probe.node.destroy_timer(timer)
+            assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+            assert drain()[-1].command is TrackCommand.STOP
+            assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+            assert node.core.bridge is None
+        finally:
+            node.stop_on_exit()
+            listener.shutdown()
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()
+
+    def test_bridge_configure_fails_on_a_missing_interface(self, ctx: Context) -> None:
+        node = CanBridgeNode(context=ctx, parameter_overrides=params(
+            bus__interface="socketcan", bus__channel="nocan7", node__autostart=False))
+        try:
+            assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+            assert "nocan7" in node.core.last_error
+        finally:
+            node.destroy_node()
+
+
+# ============================================================================ closed loop
+
+
+@pytest.mark.usefixtures("ctx")
+class TestClosedLoop:
+    def test_four_nodes_harvest_a_short_row_within_10_mm(self, ctx: Context,
+                                                         tmp_path: Path) -> None:
+        heads = np.column_stack((0.30 + np.array([0.0, 0.015, -0.01, 0.02]),
+                                 0.6 + 0.3 * np.arange(4)))
+        field_file = tmp_path / "short.yaml"
+        save_field(Field(lettuce=heads, start=Pose(0.31, -0.6, 0.0), name="short"), field_file)
+        channel = f"loop-{uuid.uuid4().hex}"
+        sim_time = Parameter("use_sim_time", value=True)
+        sim = SimVehicleNode(context=ctx, parameter_overrides=params(
+            sim__field_file=str(field_file), sim__camera="rendered", sim__actuators="virtual",
+            node__can_interface="virtual", node__can_channel=channel, node__publish_clock=True,
+            node__lockstep=True, node__real_time_factor=50.0))
+        camera = CameraNode(context=ctx, parameter_overrides=[sim_time])
+        mpc = MpcControllerNode(context=ctx, parameter_overrides=[sim_time])
+        bridge = CanBridgeNode(context=ctx, parameter_overrides=[sim_time] + params(
+            bus__interface="virtual", bus__channel=channel))
+        probe = Probe(ctx, "loop_probe")
+        diags = probe.listen(DiagnosticArray, "diagnostics", 50)
+        nodes = [sim, camera, mpc, bridge, probe.node]
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in nodes:
+            executor.add_node(n)
+        try:
+            assert bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert bridge.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            assert spin_until(executor, lambda: sim.core.done, 300.0), (
+                f"not done after 300 s wall: sim t = {sim.core.t_s:.1f} s, "
+                f"tip y = {sim.core.tip[1]:.2f} m")
+            m = sim.core.metrics()
+            assert m["heads_reached"] == 4, m
+            assert m["max_abs_d_lc"] <= 0.010, m["d_lc"]
+            assert camera.core.counters["frames"] > 100
+            assert mpc.core.controller.stats.solves > 100
+            assert sim.core.actuators.ecu.accepted > 100
+            names = {s.name.split(":")[0] for d in diags for s in d.status}
+            assert {"mpc_controller", "camera_node", "can_bridge", "sim_vehicle"} <= names
+        finally:
+            bridge.stop_on_exit()
+            sim.close()
+            executor.shutdown()
+            for n in nodes:
+                n.destroy_node()

@@ -88,16 +88,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     fld, cfg, sim = _load(args, args.controller)
     show = _progress(not args.json and sys.stderr.isatty())
-    result = simulate(fld, cfg, sim, progress=show)
+    result = simulate(fld, cfg, sim, keep_outputs=bool(args.bag), progress=show)
     if show:
         sys.stderr.write("\n")
     m = result.metrics
     if args.out:
         _write_outputs(Path(args.out), fld, {args.controller: result})
-    if getattr(args, "bag", None):
-        from .bag_cmd import record_run  # rosbag tools (optional extra)
+    if args.bag:
+        from .bag_cmd import record_run  # rosbag tools (optional extra: rosbags)
 
-        record_run(Path(args.bag), result, storage=getattr(args, "bag_storage", "mcap"))
+        record_run(Path(args.bag), result, storage=args.bag_storage)
     if args.json:
         print(json.dumps(m))
     else:
@@ -182,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="closed-loop simulation of one row")
     _add_run_args(p)
     p.add_argument("--controller", choices=list(PRESETS), default="mpc")
+    p.add_argument("--bag", metavar="DIR", help="record the run as a rosbag2 (must not exist)")
+    p.add_argument("--bag-storage", choices=("mcap", "sqlite3"), default="mcap")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("compare", help="all controllers on one row (the paper's Table 3)")
     _add_run_args(p)

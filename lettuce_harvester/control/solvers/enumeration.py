@@ -1,4 +1,10 @@
-"""Exhaustive enumeration of all 3^N sequences: the ground truth for verification."""
+"""Exhaustive enumeration of all 3^N sequences: the ground truth for verification.
+
+Sequences are split into a head (the first N - m inputs, looped over) and a tail (the last
+m <= 10 inputs, all 3^m at once). The tail's quadratic part and its internal switching count
+depend only on H, so they are computed once per solver; per head only a (3^m, m) matrix-vector
+product remains. Every sequence is still evaluated exactly.
+"""
 
 from __future__ import annotations
 
@@ -11,28 +17,51 @@ from .base import SolveResult
 
 
 class EnumerationSolver:
-    """Evaluates every sequence in chunks of 3^10 (N <= 16: 43 M sequences at most)."""
+    """Evaluates every sequence (N <= 16: 43 M sequences at most)."""
 
     MAX_N = 16
 
     def __init__(self, hessian: np.ndarray, **_: object) -> None:
-        n = len(hessian)
+        h = np.asarray(hessian, dtype=float)
+        n = len(h)
         if n > self.MAX_N:
             raise ValueError(f"enumeration supports N <= {self.MAX_N}, got N = {n}")
         self.n = n
-        self._tail_len = min(n, 10)
-        self._tail = np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=self._tail_len)))
+        m = min(n, 10)
+        self._m = m
+        self._h = h
+        tail = np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=m)))
+        self._tail = tail
+        self._tail_cols = [np.ascontiguousarray(tail[:, j]) for j in range(m)]
+        h_tt = h[n - m:, n - m:]
+        self._tail_quad = 0.5 * np.einsum("ij,jk,ik->i", tail, h_tt, tail)
+        self._tail_switches = np.abs(np.diff(tail, axis=1)).sum(axis=1)
+        self._heads = [np.array(hd) for hd in itertools.product((-1.0, 0.0, 1.0), repeat=n - m)]
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
-        n, m = self.n, self._tail_len
+        n, m, h, g, w = self.n, self._m, self._h, problem.linear, problem.switch_weight
+        k = n - m
+        tail = self._tail
         best_val, best_u = np.inf, None
-        for head in itertools.product((-1.0, 0.0, 1.0), repeat=n - m):
-            us = np.hstack((np.tile(head, (len(self._tail), 1)), self._tail)) if head \
-                else self._tail
-            vals = problem.objectives(us)
+        for hd in self._heads:
+            # 1/2 u'Hu + g'u with u = [hd, t]
+            lin_t = g[k:] + (h[k:, :k] @ hd if k else 0.0)
+            vals = self._tail_quad.copy()
+            for col, c in zip(self._tail_cols, lin_t, strict=True):
+                if c:
+                    vals += c * col  # column-wise: faster than a BLAS gemv for this shape
+            vals = vals + (0.5 * hd @ h[:k, :k] @ hd + g[:k] @ hd if k else 0.0)
+            if w:
+                first = hd[0] if k else self._tail_cols[0]
+                sw = np.abs(first - problem.u_prev) + self._tail_switches
+                if k:
+                    sw = sw + np.abs(np.diff(hd)).sum() + np.abs(self._tail_cols[0] - hd[-1])
+                vals = vals + w * sw
             i = int(np.argmin(vals))
             if vals[i] < best_val:
-                best_val, best_u = float(vals[i]), us[i].copy()
+                best_val = float(vals[i])
+                best_u = np.concatenate((hd, tail[i]))
         assert best_u is not None
-        return SolveResult(best_u.astype(np.int8), best_val, 3 ** n, optimal=True)
+        return SolveResult(best_u.astype(np.int8), problem.objective(best_u), 3 ** n,
+                           optimal=True)

@@ -24,7 +24,6 @@ if rclpy is not None:  # ROS imports after the skips above
     import launch_testing.actions
     import launch_testing.asserts
     from diagnostic_msgs.msg import DiagnosticArray
-    from launch import LaunchDescription
     from launch.actions import IncludeLaunchDescription
     from launch.launch_description_sources import PythonLaunchDescriptionSource
     from nav_msgs.msg import Odometry
@@ -33,6 +32,7 @@ if rclpy is not None:  # ROS imports after the skips above
     from rclpy.node import Node
     from std_msgs.msg import Int8
 
+    from launch import LaunchDescription
     from lettuce_harvester.nodes.ros_common import COMMAND_QOS, SENSOR_QOS
 
 LAUNCH_FILE = Path(__file__).resolve().parents[1] / "launch" / "sim.launch.py"
@@ -86,5 +86,5 @@ class TestSimLaunchDrives(unittest.TestCase):
 
 @launch_testing.post_shutdown_test()
 class TestSimLaunchShutdown(unittest.TestCase):
-    def test_processes_exit_cleanly(self, proc_info) -> None:  # noqa: ANN001 - fixture
+    def test_processes_exit_cleanly(self, proc_info: object) -> None:
         launch_testing.asserts.assertExitCodes(proc_info, allowable_exit_codes=[0, -2, -15])

@@ -83,6 +83,9 @@ class DetectorParams:
     ball_score_min: float = param(0.90, "lower clamp of the Otsu threshold on the ball score "
                                   "(see BALL_SCORE_WEIGHTS), unitless", -5.0, 5.0)
     ball_score_max: float = param(1.10, "upper clamp of the ball-score threshold", -5.0, 5.0)
+    ball_score_hysteresis: float = param(0.30, "ball pixels found above the threshold grow into "
+                                         "neighbours scoring down to threshold minus this",
+                                         0.0, 2.0)
     pale_ratio_min: float = param(0.55, "r/g below this is dark-green leaf, not ball",
                                   0.0, 3.0)
     pale_ratio_max: float = param(1.08, "r/g above this is soil, straw or stones, not a ball",
@@ -372,8 +375,14 @@ class LettuceDetector:
         mask = np.where(core, np.uint8(255), np.uint8(0))
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
-        rim = np.where((score > np.float32(thr - 0.2)) & colour_ok, np.uint8(255), np.uint8(0))
-        return cv2.bitwise_and(cv2.dilate(mask, disk(2)), rim)
+        # hysteresis: grow the core into weaker ball pixels (a ball half in shadow or half
+        # saturated scores unevenly), at most grow_px pixels, then cut thin leaks again
+        weak = np.where((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside,
+                        np.uint8(255), np.uint8(0))
+        cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+        for _ in range(max(1, round(0.6 * r_min_px))):
+            mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
+        return open_close(mask, k, 0)
 
     @staticmethod
     def _components(mask: np.ndarray, pad: int = 2

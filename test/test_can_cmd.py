@@ -53,6 +53,9 @@ def _recorded_session() -> list[can.Message]:
                                       is_extended_id=False))
             injector.send(can.Message(arbitration_id=0x7E0, data=b"\x02\x01\x0c",
                                       is_extended_id=False))
+        if k == 21:  # other ECUs' traffic repeats: shown once, counted every time
+            injector.send(can.Message(arbitration_id=0x7E0, data=b"\x02\x01\x0d",
+                                      is_extended_id=False))
         if k < 30:
             bridge.set_command(TrackCommand.STRAIGHT if k < 10 else TrackCommand.LEFT, t)
         ecu.tick(t)
@@ -96,9 +99,9 @@ def test_decode_timeline_from_log_formats(tmp_path: Path, session: list[can.Mess
     text = capsys.readouterr().out
     cmd_lines = [ln.split()[4] for ln in text.splitlines() if "  CMD  " in ln]
     assert cmd_lines[:3] == ["STOP", "STRAIGHT", "LEFT"] or cmd_lines[:2] == ["STRAIGHT", "LEFT"]
-    assert "REJECTED bad_crc" in text and "REJECTED unknown_id" in text
+    assert "REJECTED bad_crc" in text and text.count("REJECTED unknown_id") == 1
     assert "tracks LEFT" in text and "FAULT WATCHDOG" in text and "FAULT CRC" in text
-    assert "rejected: bad_crc 1, unknown_id 1" in text
+    assert "rejected: bad_crc 1, unknown_id 2" in text
     assert "TRACK_CMD period: median 40.0 ms" in text
     strict = _parse(["can", "decode", "--strict", str(path)])
     assert strict.func(strict) == 1
@@ -106,13 +109,13 @@ def test_decode_timeline_from_log_formats(tmp_path: Path, session: list[can.Mess
 
 def test_decode_all_prints_every_frame(tmp_path: Path, session: list[can.Message],
                                        capsys: pytest.CaptureFixture[str]) -> None:
-    """--all prints one line per decoded frame."""
+    """--all prints one line per decoded frame (and every rejected one)."""
     path = tmp_path / "s.log"
     _write(path, session)
     args = _parse(["can", "decode", "--all", str(path)])
     assert args.func(args) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert sum(1 for ln in lines if "  CMD  " in ln or "  STATUS " in ln) == len(session) - 2
+    assert sum(1 for ln in lines if "  CMD  " in ln or "  STATUS " in ln) == len(session) - 3
 
 
 def test_decode_missing_or_unreadable_file(tmp_path: Path) -> None:

@@ -355,7 +355,8 @@ class CanBridge:
 
     def _reject(self, reason: str, now_s: float, detail: str) -> None:
         self.rx_rejected[reason] = self.rx_rejected.get(reason, 0) + 1
-        self.log.report(f"rx_rejected_{reason}", now_s, detail)
+        level = logging.DEBUG if reason == "unknown_id" else logging.WARNING  # shared bus
+        self.log.report(f"rx_rejected_{reason}", now_s, detail, level)
 
     def _supervise(self, now_s: float) -> None:
         timeout = self.params.status_timeout_s

@@ -136,7 +136,8 @@ class EcuEmulator:
         if reason in _FLAG_OF_REJECT:
             self.rejected_total += 1
             self._events |= _FLAG_OF_REJECT[reason]
-        self.log.report(f"ecu_rejected_{reason.value}", now_s, detail)
+        level = logging.DEBUG if reason == Reject.UNKNOWN_ID else logging.WARNING
+        self.log.report(f"ecu_rejected_{reason.value}", now_s, detail, level)
 
     def _schedule(self, t_eff_s: float, drive: tuple[bool, bool]) -> None:
         self._pending.append((t_eff_s, drive))

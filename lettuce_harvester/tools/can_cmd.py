@@ -33,6 +33,7 @@ from ..can.protocol import (
     CounterCheck,
     EcuFault,
     HarvesterProtocol,
+    Reject,
     Rejected,
     StatusFrame,
     fault_names,
@@ -109,7 +110,21 @@ class _Stats:
     faults_seen: dict[str, int] = dataclasses.field(default_factory=dict)
     first_s: float | None = None
     last_s: float | None = None
-    gaps_s: dict[int, list[float]] = dataclasses.field(default_factory=dict)
+    # frame period histograms per id: 0.1 ms bins (bounded memory for long logs)
+    gap_bins: dict[int, dict[int, int]] = dataclasses.field(default_factory=dict)
+    gap_max_s: dict[int, float] = dataclasses.field(default_factory=dict)
+    unknown_ids: set[int] = dataclasses.field(default_factory=set)
+
+
+def _median_ms(bins: dict[int, int]) -> float:
+    """Median of a 0.1 ms histogram, ms."""
+    total = sum(bins.values())
+    acc = 0
+    for b in sorted(bins):
+        acc += bins[b]
+        if 2 * acc >= total:
+            return b / 10.0
+    return float("nan")
 
 
 class Timeline:
@@ -137,10 +152,21 @@ class Timeline:
         out = self.protocol.decode(msg)
         if isinstance(out, Rejected):
             s.rejected[out.reason.value] = s.rejected.get(out.reason.value, 0) + 1
+            if out.reason == Reject.UNKNOWN_ID and not self.every:
+                if msg.arbitration_id in s.unknown_ids:
+                    return []  # other ECUs' traffic: first frame shown, the rest counted
+                s.unknown_ids.add(msg.arbitration_id)
+                return [(f"{head}  REJECTED {out.reason.value}: {out.detail} (not shown "
+                        "again; counted)")]
             return [f"{head}  REJECTED {out.reason.value}: {out.detail}"]
         prev = self._last_seen.get(msg.arbitration_id)
         if prev is not None:
-            s.gaps_s.setdefault(msg.arbitration_id, []).append(ts - prev)
+            gap = ts - prev
+            bins = s.gap_bins.setdefault(msg.arbitration_id, {})
+            key = round(gap * 1e4)
+            bins[key] = bins.get(key, 0) + 1
+            s.gap_max_s[msg.arbitration_id] = max(s.gap_max_s.get(msg.arbitration_id, 0.0),
+                                                  gap)
         self._last_seen[msg.arbitration_id] = ts
         bad = self._checks[msg.arbitration_id].check(out.counter)
         lines = []
@@ -181,11 +207,9 @@ class Timeline:
                  f"({s.command_changes} changes), {s.statuses} TRACK_STATUS "
                  f"({s.state_changes} changes)")]
         names = {self.protocol.cmd_id: "TRACK_CMD", self.protocol.status_id: "TRACK_STATUS"}
-        for fid, gaps in sorted(s.gaps_s.items()):
-            if gaps:
-                srt = sorted(gaps)
-                lines.append(f"-- {names[fid]} period: median {1e3 * srt[len(srt) // 2]:.1f} ms"
-                             f", max {1e3 * srt[-1]:.1f} ms")
+        for fid, bins in sorted(s.gap_bins.items()):
+            lines.append(f"-- {names[fid]} period: median {_median_ms(bins):.1f} ms, "
+                         f"max {1e3 * s.gap_max_s[fid]:.1f} ms")
         lines.append("-- rejected: " + (", ".join(f"{k} {v}" for k, v in
                                                  sorted(s.rejected.items())) or "none"))
         lines.append("-- ECU faults: " + (", ".join(f"{k} in {v} frames" for k, v in

@@ -9,7 +9,7 @@ virtual bus, with a second bus on the same channel listening.
 * latency: ``--changes`` command changes at random 5-30 ms intervals; latency is the frame's
   bus time stamp (``time.time()`` taken by the virtual bus inside ``send``) minus
   ``time.time()`` just before ``set_command``. Target p99 <= 1 ms.
-* jitter: ``--jitter-s`` seconds of an unchanged command (refreshed every period by the
+* jitter (``--rt-priority N``: runner thread at SCHED_FIFO N): ``--jitter-s`` seconds of an unchanged command (refreshed every period by the
   "controller"): intervals between consecutive frames vs ``period_s`` (40 ms). Target
   p99 |interval - period| <= 1 ms.
 * stepped core: ``--sim-s`` seconds of the closed-loop pattern through ``CanActuators``
@@ -96,7 +96,7 @@ def bench_latency(changes: int, seed: int) -> dict[str, float]:
             "p99_ms": _pct(lat_ms, 99), "max_ms": max(lat_ms)}
 
 
-def bench_jitter(duration_s: float) -> dict[str, float]:
+def bench_jitter(duration_s: float, rt_priority: int | None = None) -> dict[str, float]:
     """Intervals between cyclic frames of an unchanged command, ms."""
     protocol = HarvesterProtocol()
     channel = f"bench-{uuid.uuid4().hex}"
@@ -105,7 +105,7 @@ def bench_jitter(duration_s: float) -> dict[str, float]:
     period = cfg.bridge.period_s
     bridge = CanBridge(cfg, protocol=protocol)
     stamps: list[float] = []
-    with RealTimeRunner(bridge) as runner:
+    with RealTimeRunner(bridge, rt_priority=rt_priority) as runner:
         runner.set_command(TrackCommand.STRAIGHT)
         time.sleep(0.1)
         _drain(listener, protocol)
@@ -121,7 +121,8 @@ def bench_jitter(duration_s: float) -> dict[str, float]:
     dev = [abs(x - 1e3 * period) for x in iv]
     return {"n": len(iv), "period_ms": 1e3 * period, "mean_ms": statistics.fmean(iv),
             "std_ms": statistics.pstdev(iv), "p99_abs_dev_ms": _pct(dev, 99),
-            "max_abs_dev_ms": max(dev)}
+            "max_abs_dev_ms": max(dev),
+            "within_1ms": sum(1 for x in dev if x <= 1.0) / len(dev)}
 
 
 def bench_stepped(sim_s: float, seed: int) -> dict[str, float]:
@@ -150,12 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jitter-s", type=float, default=4.0, help="seconds of cyclic frames")
     ap.add_argument("--sim-s", type=float, default=120.0, help="simulated seconds stepped")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="SCHED_FIFO priority of the runner thread in the jitter run (Linux, "
+                    "root/CAP_SYS_NICE); default: normal scheduling")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)  # no ECU here: the stale-status warning is noise
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lat = bench_latency(args.changes, args.seed)
-    jit = bench_jitter(args.jitter_s)
+    jit = bench_jitter(args.jitter_s, args.rt_priority)
     stp = bench_stepped(args.sim_s, args.seed)
     ok = {
         "latency": lat["p99_ms"] <= LATENCY_P99_TARGET_MS and lat["missing"] == 0,
@@ -177,10 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  p50 {lat['p50_ms']:.3f} ms   p99 {lat['p99_ms']:.3f} ms "
           f"(target <= {LATENCY_P99_TARGET_MS} ms: {mark(ok['latency'])})   "
           f"max {lat['max_ms']:.3f} ms")
-    print(f"cyclic period ({jit['n']} intervals, nominal {jit['period_ms']:.1f} ms):")
+    prio = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority else "normal scheduling"
+    print(f"cyclic period ({jit['n']} intervals, nominal {jit['period_ms']:.1f} ms, {prio}):")
     print(f"  mean {jit['mean_ms']:.3f} ms   std {jit['std_ms']:.3f} ms   "
           f"p99 |dev| {jit['p99_abs_dev_ms']:.3f} ms (target <= {JITTER_P99_TARGET_MS} ms: "
-          f"{mark(ok['jitter'])})   max |dev| {jit['max_abs_dev_ms']:.3f} ms")
+          f"{mark(ok['jitter'])})   max |dev| {jit['max_abs_dev_ms']:.3f} ms   "
+          f"within 1 ms: {100 * jit['within_1ms']:.1f} %")
     print(f"stepped CanActuators: {stp['sim_s']:.0f} s simulated in {stp['wall_s']:.2f} s = "
           f"{stp['speedup']:.0f}x real time (target >= {SPEEDUP_TARGET:.0f}x: "
           f"{mark(ok['stepped'])}), {stp['us_per_step']:.0f} us per 40 ms step")

@@ -8,6 +8,7 @@ thread only does the cyclic frames, timeouts, reconnects and receiving (at least
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -22,9 +23,16 @@ class RealTimeRunner:
     """A thread stepping ``bridge.tick(clock())``; thread-safe inputs and diagnostics."""
 
     def __init__(self, bridge: CanBridge, clock: Callable[[], float] = time.monotonic,
-                 poll_interval_s: float = 0.005) -> None:
+                 poll_interval_s: float = 0.005, rt_priority: int | None = None) -> None:
+        """``rt_priority``: SCHED_FIFO priority 1..99 for the thread (Linux; needs root or
+        CAP_SYS_NICE; a refusal is recorded in ``rt_priority_error``, not raised), None = the
+        normal scheduler. ``poll_interval_s``: longest sleep between receive checks, s."""
         if not poll_interval_s > 0.0:
             raise ValueError(f"poll_interval_s = {poll_interval_s} must be > 0")
+        if rt_priority is not None and not 1 <= rt_priority <= 99:
+            raise ValueError(f"rt_priority = {rt_priority} must be in [1, 99] or None")
+        self.rt_priority = rt_priority
+        self.rt_priority_error = ""
         self.bridge = bridge
         self.clock = clock
         self.poll_interval_s = poll_interval_s
@@ -64,7 +72,16 @@ class RealTimeRunner:
                  tb: TracebackType | None) -> None:
         self.stop()
 
+    def _set_priority(self) -> None:
+        if self.rt_priority is None:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (AttributeError, OSError) as exc:  # not Linux, or not permitted
+            self.rt_priority_error = repr(exc)
+
     def _loop(self) -> None:
+        self._set_priority()  # pid 0 = this thread on Linux
         with self._cond:
             while not self._stop:
                 now = self.clock()
@@ -107,6 +124,7 @@ class RealTimeRunner:
             out = self.bridge.diagnostics()
         out["runner.loop_errors"] = self.loop_errors
         out["runner.last_loop_error"] = self.last_loop_error
+        out["runner.rt_priority_error"] = self.rt_priority_error
         return out
 
     @property

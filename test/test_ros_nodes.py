@@ -333,7 +333,7 @@ class TestClosedLoop:
         heads = np.column_stack((0.30 + np.array([0.0, 0.015, -0.01, 0.02]),
                                  0.6 + 0.3 * np.arange(4)))
         field_file = tmp_path / "short.yaml"
-        save_field(Field(lettuce=heads, start=Pose(0.31, -0.6, 0.0), name="short"), field_file)
+        save_field(Field(lettuce=heads, start=Pose(0.30, -0.9, 0.0), name="short"), field_file)
         channel = f"loop-{uuid.uuid4().hex}"
         sim_time = Parameter("use_sim_time", value=True)
         sim = SimVehicleNode(context=ctx, parameter_overrides=params(

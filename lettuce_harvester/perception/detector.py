@@ -327,8 +327,10 @@ class LettuceDetector:
         t = lap("split", t)
 
         heads: list[tuple[float, float, float, float]] = []  # u, v (work px), radius px, conf
-        for b in blobs:
-            conf = self._ball_confidence(b, ball_r_min, ball_r_max, counts)
+        # expected sizes at each blob's own ground sampling (a tilted camera's varies)
+        local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
+        for b, f in zip(blobs, local, strict=True):
+            conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
             if conf >= p.min_confidence:
                 heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
         counts["balls"] = len(heads)
@@ -343,6 +345,15 @@ class LettuceDetector:
         return DetectionResult(out, counts, times, None, cover)
 
     # -- stages -------------------------------------------------------------------------
+
+    def _local_gsd(self, centres: list[tuple[float, float]], sx: float, sy: float) -> np.ndarray:
+        """Metres per work-scale pixel at work-scale pixel centres (n,)."""
+        if not centres:
+            return np.zeros(0)
+        c = np.array(centres, dtype=float)
+        uv = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
+        g = self.camera.metres_per_pixel(uv, self.params.plane_height_m) * math.sqrt(sx * sy)
+        return np.where(np.isfinite(g) & (g > 0), g, self._gsd_centre * sx)
 
     def _vegetation(self, small: np.ndarray) -> np.ndarray:
         p = self.params

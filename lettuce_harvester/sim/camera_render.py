@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -30,6 +31,9 @@ from ..control.geometry import CameraWindow, Pose, VehicleGeometry, field_to_veh
 from ..perception.camera_model import CameraModel
 from .field import Field
 from .ideal_camera import Observation
+
+if TYPE_CHECKING:  # the detector is imported lazily: rendering alone does not need it
+    from ..perception.detector import DetectionResult, DetectorParams
 
 RES_M = 0.00125
 """Ground sampling of the painted texture chunks, metres per pixel."""
@@ -469,6 +473,7 @@ class SceneRenderer:
         _paint_clutter(cv, x0, x0 + width * RES_M, y0, y1, self.seed, self.soil_bgr,
                        self.stones_per_m2, self.straw_per_m2)
         self._paint_weeds(cv, x0, x0 + width * RES_M, y0, y1)
+        # overlap order between neighbours: pseudo-random but fixed (by plant seed)
         order = sorted(range(len(self.plants)), key=lambda i: self.plants[i].seed)
         if self.mature:
             self._paint_filler(cv, y0 - margin, y1 + margin)
@@ -476,7 +481,7 @@ class SceneRenderer:
             p = self.plants[i]
             if y0 - margin <= p.y <= y1 + margin:
                 _paint_plant(cv, p, self.mature, self.spacing)
-        self._texture(cv, k)
+        self._texture(cv)
         return cv
 
     def _paint_weeds(self, cv: _Canvas, x0: float, x1: float, y0: float, y1: float) -> None:
@@ -487,7 +492,7 @@ class SceneRenderer:
         for i in range(math.floor(x0 / cell), math.ceil(x1 / cell)):
             for j in range(math.floor(y0 / cell), math.ceil(y1 / cell)):
                 rng = np.random.default_rng([self.seed, 4, i + 100000, j + 100000])
-                for n in range(rng.poisson(self.weeds_per_m2 * cell * cell)):
+                for _ in range(rng.poisson(self.weeds_per_m2 * cell * cell)):
                     _paint_weed(cv, (i + rng.random()) * cell, (j + rng.random()) * cell,
                                 int(rng.integers(0, 2**31)))
 
@@ -510,7 +515,7 @@ class SceneRenderer:
                 color = _rgb(rng, (40, 88, 25), (80, 140, 50))
                 _paint_leaf(cv, np.array([x, y]), a, ln, ln * 0.85, color, rng)
 
-    def _texture(self, cv: _Canvas, k: int) -> None:
+    def _texture(self, cv: _Canvas) -> None:
         """Material-dependent texture from field-anchored periodic noise tiles."""
         h, w = cv.material.shape
         c0 = round(cv.x0 / RES_M)
@@ -635,7 +640,8 @@ class RenderedCamera:
     """
 
     def __init__(self, fld: Field, camera_model: CameraModel | None = None,
-                 detector_params: object | None = None, seed: int = 0, style: str = "auto",
+                 detector_params: DetectorParams | None = None, seed: int = 0,
+                 style: str = "auto",
                  *, conditions: ConditionRanges | None = MILD,
                  geometry: VehicleGeometry | None = None,
                  window: CameraWindow | None = _WINDOW) -> None:
@@ -644,14 +650,14 @@ class RenderedCamera:
         self.camera_model = camera_model or CameraModel()
         self.renderer = SceneRenderer(fld, self.camera_model, seed=seed, style=style)
         params = detector_params if detector_params is not None else DetectorParams()
-        self.detector = LettuceDetector(params, self.camera_model)  # type: ignore[arg-type]
+        self.detector = LettuceDetector(params, self.camera_model)
         self.conditions = conditions
         self.geometry = geometry or VehicleGeometry()
         self.window = window
         self._rng = np.random.default_rng([int(seed), 7])
         self._frame = 0
         self.last_frame: RenderedFrame | None = None
-        self.last_result = None
+        self.last_result: DetectionResult | None = None
 
     def observe(self, t_s: float, pose: Pose) -> Observation:
         """Render the view at ``pose`` and return the detected head centres (vehicle frame)."""

@@ -27,7 +27,7 @@ mpc_controller:
       max_blind_distance_m: 1.5  # travel with no head in view before STOP, m
     tracking:
       assoc_radius_m: 0.06
-      confirm_hits: 5
+      confirm_hits: 8
       max_misses: 3
       max_misses_confirmed: 50
       smoothing_window: 50

@@ -2,7 +2,8 @@
 
 Each frame's detections (vehicle frame, metres) are moved into the field frame with the pose at
 the frame's stamp, so the vehicle's motion is compensated, and associated greedily to the
-nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits; an unconfirmed
+nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits in at least ``confirm_ratio`` of the frames
+it was in view for; an unconfirmed
 track that is missed ``max_misses`` times in a row while in view dies (spurious blobs), a
 confirmed one only after ``max_misses_confirmed`` (a head hidden for a while is kept). Tracks
 out of view are kept until the harvest unit tip has passed them by ``drop_behind_m``.
@@ -26,7 +27,9 @@ class TrackingParams:
 
     assoc_radius_m: float = param(0.06, "gate for associating a detection to a track, m",
                                   0.001, 1.0)
-    confirm_hits: int = param(5, "hits before a track counts as a head", 1, 1000)
+    confirm_hits: int = param(8, "hits before a track counts as a head", 1, 1000)
+    confirm_ratio: float = param(0.6, "... and the share of its in-view frames it was hit in "
+                                 "(a spurious blob recurring nearby by chance is not)", 0.0, 1.0)
     max_misses: int = param(3, "consecutive in-view misses that kill an unconfirmed track",
                             1, 1000)
     max_misses_confirmed: int = param(50, "consecutive in-view misses that kill a confirmed "
@@ -49,6 +52,7 @@ class Track:
     first_seen_s: float
     last_seen_s: float
     confirmed: bool = False
+    frames: int = 1  # in-view frames since first seen (hits + in-view misses)
 
 
 class HeadTracker:
@@ -93,12 +97,13 @@ class HeadTracker:
                 matched_tracks.add(ti)
                 t = tracks[ti]
                 t.hits += 1
+                t.frames += 1
                 t.misses = 0
                 t.last_seen_s = stamp_s
                 a = 1.0 / min(t.hits, p.smoothing_window)
                 t.x += a * (field_pts[di, 0] - t.x)
                 t.y += a * (field_pts[di, 1] - t.y)
-                if t.hits >= p.confirm_hits:
+                if t.hits >= p.confirm_hits and t.hits >= p.confirm_ratio * t.frames:
                     t.confirmed = True
         if tracks:
             unmatched = [i for i in range(len(tracks)) if i not in matched_tracks]
@@ -110,6 +115,7 @@ class HeadTracker:
                 for i, s in zip(unmatched, seen, strict=True):
                     if s:
                         tracks[i].misses += 1
+                        tracks[i].frames += 1
         for di in range(len(field_pts)):
             if di not in matched_dets:
                 tracks.append(Track(self._next_id, float(field_pts[di, 0]),
@@ -132,9 +138,10 @@ class HeadTracker:
                     o.x = (o.x * o.hits + t.x * t.hits) / n
                     o.y = (o.y * o.hits + t.y * t.hits) / n
                     o.hits = n
+                    o.frames = max(o.frames, t.frames)
                     o.misses = min(o.misses, t.misses)
                     o.last_seen_s = max(o.last_seen_s, t.last_seen_s)
-                    o.confirmed = o.confirmed or t.confirmed or n >= self.params.confirm_hits
+                    o.confirmed = o.confirmed or t.confirmed
                     break
             else:
                 out.append(t)

@@ -1,0 +1,94 @@
+"""Receding-horizon controller: defined behaviour for every awkward input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lettuce_harvester.control.commands import TrackCommand
+from lettuce_harvester.control.controller import RowController
+from lettuce_harvester.control.detections import Detections
+from lettuce_harvester.control.geometry import Pose
+from lettuce_harvester.control.kinematics import advance
+from lettuce_harvester.control.mpc import MpcParams
+
+START = Pose(0.3, -1.35, 0.0)
+
+
+def test_nothing_visible_drives_on_then_stops_at_the_end_of_the_row() -> None:
+    c = RowController(MpcParams(max_blind_distance_m=0.2))
+    pose, statuses = START, []
+    for k in range(200):
+        out = c.step(0.04 * k, pose, Detections(0.04 * k, np.zeros((0, 2))))
+        statuses.append(out.status)
+        if out.command == TrackCommand.STOP:
+            break
+        pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+    assert statuses[0] == "blind"
+    assert out.status == "end_of_row" and out.command == TrackCommand.STOP
+    assert 0.19 <= pose.y - START.y <= 0.25  # stopped after ~0.2 m of blind travel
+
+
+def test_a_head_to_the_right_turns_right() -> None:
+    """Without a switching penalty the plan turns right at once, then back left to straighten
+    over the head. (With a penalty it may wait: turning later costs no more switches.)"""
+    c = RowController(MpcParams(switch_penalty=0.0))
+    for k in range(10):  # confirmation takes confirm_hits frames
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.06, 1.2]])))
+    assert out.status == "tracking" and out.plan is not None and out.plan.result.optimal
+    assert out.command == TrackCommand.RIGHT
+    turns = [int(u) for u in out.plan.u if u != 0]
+    assert turns[0] == -1 and 1 in turns
+
+
+def test_non_finite_detections_are_counted_not_used() -> None:
+    c = RowController()
+    c.step(0.0, START, Detections(0.0, np.array([[np.nan, 1.0], [0.0, np.inf]])))
+    assert c.stats.nonfinite_detections == 2 and c.tracker.tracks == []
+
+
+def test_non_finite_or_sideways_pose_stops() -> None:
+    c = RowController()
+    assert c.step(0.0, Pose(math.nan, 0.0, 0.0), None).command == TrackCommand.STOP
+    assert c.step(0.04, Pose(0.0, 0.0, 1.6), None).status == "invalid_pose"
+    assert c.stats.invalid_poses == 2
+
+
+def test_detections_outside_the_window_are_harmless() -> None:
+    """Points far off (behind the tip, beside the window) never steer the vehicle."""
+    c = RowController()
+    for k in range(10):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.0, 0.2], [0.9, 1.1]])))
+    assert out.command == TrackCommand.STRAIGHT
+
+
+def test_latency_prediction_uses_the_commands_already_sent() -> None:
+    """With 80 ms delay the pose is predicted over the two commands in flight."""
+    c = RowController(MpcParams(actuator_delay_s=0.08))
+    c._sent.extend([(0.0, TrackCommand.LEFT), (0.04, TrackCommand.LEFT)])
+    pred = c._predict_over_delay(0.08, START)
+    expect = advance(START, TrackCommand.LEFT, 0.08, 1.35, 0.06)
+    assert np.allclose(pred, expect)
+    c2 = RowController(MpcParams(actuator_delay_s=0.0))
+    assert c2._predict_over_delay(0.08, START) == START
+
+
+def test_solve_over_budget_is_a_counted_deadline_miss() -> None:
+    c = RowController(MpcParams(max_nodes=100, time_budget_s=0.0005))
+    for k in range(8):
+        c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
+    assert c.stats.solves == 8
+    assert c.stats.deadline_misses >= c.stats.budget_exceeded
+
+
+def test_on_off_laws_steer_to_the_nearest_head() -> None:
+    for policy, expect in (("onoff", TrackCommand.RIGHT), ("onoff-deadband", TrackCommand.RIGHT)):
+        c = RowController(MpcParams(policy=policy))
+        for k in range(10):
+            out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.06, 1.2]])))
+        assert out.command == expect
+    c = RowController(MpcParams(policy="onoff-deadband"))
+    for k in range(10):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.02, 1.2]])))
+    assert out.command == TrackCommand.STRAIGHT  # within b_h / 2 = 25 mm

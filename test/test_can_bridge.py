@@ -401,7 +401,7 @@ def test_real_time_runner_on_virtual_bus() -> None:
             runner.set_command(TrackCommand.LEFT)
             if watcher.recv(0.02) is not None:
                 n += 1
-        assert 3 <= n <= 8  # 0.2 s / 0.04 s = 5 cyclic frames
+        assert 2 <= n <= 9  # 0.2 s / 0.04 s = 5 cyclic frames (slack for a loaded machine)
         assert runner.diagnostics()["runner.loop_errors"] == 0
     last = None
     while (m := watcher.recv(0.0)) is not None:

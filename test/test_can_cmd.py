@@ -71,6 +71,7 @@ def _recorded_session() -> list[can.Message]:
 
 @pytest.fixture(scope="module")
 def session() -> list[can.Message]:
+    """One recorded session shared by the decode tests."""
     return _recorded_session()
 
 

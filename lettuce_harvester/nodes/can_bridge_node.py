@@ -108,7 +108,8 @@ class CanBridgeNode(LifecycleNode):
     # -- inputs ----------------------------------------------------------------------------
     def _on_command(self, msg: Int8) -> None:
         if self.core.state != "active":
-            return  # counted by the core
+            self.core.on_command(int(msg.data), now_s(self))  # ignored, counted
+            return
         if not self.core.on_command(int(msg.data), now_s(self)):
             self.get_logger().warning(f"refused track_command {int(msg.data)} (expected 0 STOP, "
                                       "1 LEFT, 2 STRAIGHT, 3 RIGHT)", throttle_duration_sec=5.0)

@@ -3,15 +3,18 @@
 Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it within a few ms):
 
 1. vegetation: normalized excess green (float, clipped) > Otsu threshold, opening/closing;
-2. head balls: the compact head is paler (higher red/green ratio), smoother (low local
-   contrast) and rounder than the wrapper leaves around it. Pale-and-smooth pixels
-   (Otsu threshold on r/g inside the vegetation, clamped), opening, hole filling;
-3. splitting: components with more than one distance-transform peak are split by watershed;
-4. checks: equivalent radius on the ground (via the camera's metres per pixel) against the
-   expected ball size, circularity, solidity, vegetation around the ball, not cut by the border;
-   this rejects weeds, stones, straw and leaf midribs;
+2. head balls: the compact head is paler (higher r/g), less saturated and smoother (low local
+   contrast) than the wrapper leaves around it; ``ball_score`` combines the three (a linear
+   discriminant), thresholded by Otsu over the vegetation (clamped), grown by hysteresis,
+   opened to detach glints and midribs; only inside plants (vegetation with enclosed holes);
+3. splitting: components with more than one distance-transform peak are split (each pixel to
+   the inscribed disc it lies deepest in: the distance-transform watershed for touching
+   discs); a split part's centre comes from a circle fit to its share of the outline;
+4. checks: equivalent radius on the ground (via the camera's metres per pixel at the blob)
+   against the expected ball size, hull circularity, solidity, elongation, vegetation around
+   the ball, not cut by the border; this rejects weeds, stones, straw, glints and midribs;
 5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
-   head whose ball is hidden) gives a head at its distance-transform centre, lower confidence;
+   head whose ball is hidden) gives a head at its centre, with a lower confidence;
 6. centre by image moments, projected to the ground plane ``z = plane_height_m``.
 
 Works the same on open soil and under a closed canopy, because step 2 never needs soil.

@@ -381,7 +381,7 @@ class SceneRenderer:
             raise ValueError(f"style {style!r} must be 'auto', 'young' or 'mature'")
         self.field = fld
         self.camera = camera_model or CameraModel()
-        self.seed = int(seed)
+        self.seed = int(seed) % (2**63)  # SeedSequence needs a non-negative seed
         spacing = _median_spacing(fld.lettuce)
         self.spacing = spacing
         self.mature = style == "mature" or (style == "auto" and spacing < 0.40)
@@ -654,7 +654,7 @@ class RenderedCamera:
         self.conditions = conditions
         self.geometry = geometry or VehicleGeometry()
         self.window = window
-        self._rng = np.random.default_rng([int(seed), 7])
+        self._rng = np.random.default_rng([int(seed) % (2**63), 7])
         self._frame = 0
         self.last_frame: RenderedFrame | None = None
         self.last_result: DetectionResult | None = None

@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("rosbags", reason="rosbag tools need the optional extra 'bag' (rosbags)")
 
-from lettuce_harvester.control.config import load_controller_config
+from lettuce_harvester.control.config import ControllerConfig, load_controller_config
 from lettuce_harvester.sim.config import SimConfig
 from lettuce_harvester.sim.field import Conditions, Field, load_field
 from lettuce_harvester.sim.runner import SimResult, simulate
@@ -29,6 +29,14 @@ from lettuce_harvester.tools.replay import load_bag_run, replay
 
 DATA = Path("/work/shared/data/rosbag2")
 TOL_D_LC_M = 1e-3  # the brief's round-trip tolerance; in practice the match is exact
+# The solver's wall-clock budget (20 ms) is lifted: on a loaded machine a solve cut short by
+# the clock makes a run timing-dependent, and these tests are about the bag tools, which must
+# reproduce a run exactly when the controller is deterministic.
+DETERMINISTIC = ["mpc.time_budget_s=1.0"]
+
+
+def _cfg() -> ControllerConfig:
+    return load_controller_config(None, "mpc", DETERMINISTIC)
 
 
 def _cli(argv: list[str]) -> int:
@@ -50,7 +58,7 @@ ROW = _row(5)
 
 @pytest.fixture(scope="module")
 def paper_run() -> SimResult:
-    return simulate(ROW, load_controller_config(), keep_outputs=True)
+    return simulate(ROW, _cfg(), keep_outputs=True)
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +155,7 @@ def test_incomplete_run_is_never_reported_complete(tmp_path: Path,
     the CLI exits 1."""
     sim = SimConfig()
     sim = dataclasses.replace(sim, sim=dataclasses.replace(sim.sim, max_time_s=10.0))
-    res = simulate(ROW, load_controller_config(), sim, keep_outputs=True)
+    res = simulate(ROW, _cfg(), sim, keep_outputs=True)
     assert not res.log.complete and res.log.end_reason == "time_limit"
     record_run(tmp_path / "bag", res, sim=sim, verify=False)
     assert _cli(["replay", str(tmp_path / "bag"), "--mode", "open", "--json"]) == 1
@@ -163,7 +171,7 @@ def test_record_checks_regenerated_frames(tmp_path: Path) -> None:
     record_run refuses instead of writing a bag that lies."""
     sim = SimConfig()
     sim = dataclasses.replace(sim, sim=dataclasses.replace(sim.sim, seed=3))
-    res = simulate(_row(3, NOISY, "noisy3"), load_controller_config(), sim, keep_outputs=True)
+    res = simulate(_row(3, NOISY, "noisy3"), _cfg(), sim, keep_outputs=True)
     with pytest.raises(RecordError, match="seed 0"):
         record_run(tmp_path / "wrong", res)
     assert not (tmp_path / "wrong").exists()
@@ -177,3 +185,67 @@ def test_replay_of_foreign_bag_names_missing_topics() -> None:
     with pytest.raises(MissingTopicsError) as exc:
         replay(DATA / "cdr_test_sqlite3")
     assert exc.value.missing == ["lettuce/detections", "odom", "track_command"]
+
+
+def test_reconstruction_merges_frames_and_splits_off_row_plants() -> None:
+    """Synthetic recording (no simulator): a vehicle driving straight along a row of 4 heads
+    with a weed 0.18 m beside it, detections with 3 mm noise. The tracker merges the frames
+    into one position per head (error well under the noise's single-frame spread), the row
+    gate puts the weed among the off-row plants, and the start pose is the first odometry."""
+    from lettuce_harvester.control.geometry import Pose, field_to_vehicle
+    from lettuce_harvester.tools.replay import BagRun, reconstruct_row
+
+    cfg = load_controller_config()
+    heads = np.array([[0.30, 0.15], [0.32, 0.45], [0.29, 0.75], [0.31, 1.05]])
+    weed = np.array([[0.48, 0.60]])
+    plants = np.vstack((heads, weed))
+    rng = np.random.default_rng(1)
+    t = np.arange(0.0, 45.0, 0.04)
+    odom = np.column_stack((np.full_like(t, 0.30), -1.35 + 0.06 * t, np.zeros_like(t)))
+    dets = []
+    for x, y, th in odom:
+        rel = field_to_vehicle(plants, Pose(x, y, th))
+        seen = rel[cfg.window.contains(rel, cfg.vehicle)]
+        dets.append(seen + rng.normal(0.0, 0.003, seen.shape))
+    run = BagRun(Path("synthetic"), 0, t, odom, t.copy(), dets, truth_heads=heads)
+    rec = reconstruct_row(run, cfg)
+    assert len(rec.field.lettuce) == 4
+    assert np.allclose(rec.field.weeds, weed, atol=0.003)
+    assert rec.truth_error_m is not None and rec.truth_error_m < 0.002
+    assert tuple(rec.field.start) == (0.30, -1.35, 0.0)
+
+
+def test_recorded_solve_times_from_node_diagnostics() -> None:
+    """A bag from the ROS graph has no stored metrics: the recorded solve times come from the
+    controller's 1 Hz diagnostics windows (mean of means, largest p99 and max, no median)."""
+    from lettuce_harvester.tools.replay import BagRun
+
+    run = BagRun(Path("node"), 0, np.zeros(1), np.zeros((1, 3)), np.zeros(1), [np.zeros((0, 2))],
+                 solve_windows=[{"solve_mean_ms": 1.0, "solve_p99_ms": 3.0, "solve_max_ms": 4.0},
+                                {"solve_mean_ms": 2.0, "solve_p99_ms": 5.0, "solve_max_ms": 6.0},
+                                {"solve_mean_ms": 0.0, "solve_p99_ms": 0.0, "solve_max_ms": 0.0}])
+    assert run.recorded_solve_ms() == {"mean": 1.5, "p50": None, "p99": 5.0, "max": 6.0}
+
+
+def test_headerless_commands_follow_the_stamp_clock(tmp_path: Path) -> None:
+    """A graph on /clock recorded without --use-sim-time: log times are wall time, header
+    stamps sim time. The commands (Int8, no header) are moved onto the stamp clock, so the
+    command in force at each odometry stamp is the one sent then."""
+    from lettuce_harvester.control.geometry import Pose
+    from lettuce_harvester.tools.bag_io import BagWriter
+    from lettuce_harvester.tools.bag_record import TYPES, Msgs
+
+    m = Msgs()
+    wall = 1_700_000_000 * 10**9
+    with BagWriter(tmp_path / "bag") as w:
+        for topic in ("odom", "lettuce/detections", "track_command"):
+            w.add(topic, TYPES[topic])
+        for k in range(10):
+            ns = k * 40_000_000
+            w.write("odom", wall + ns + 1000, m.odometry(ns, Pose(0.3, 0.01 * k, 0.0), 0.06, 0))
+            w.write("lettuce/detections", wall + ns + 2000, m.pose_array(ns, np.zeros((0, 2))))
+            w.write("track_command", wall + ns + 3000, m.int8(1 + k % 3))
+    run = load_bag_run(tmp_path / "bag")
+    assert np.allclose(run.cmd_t, run.odom_t, atol=5e-6)
+    assert [run.command_at(float(t), 0.02) for t in run.odom_t] == [1 + k % 3 for k in range(10)]
+    assert run.command_at(0.0) is None  # logged 2 us after the step: not yet sent at t

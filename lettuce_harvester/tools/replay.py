@@ -1,12 +1,18 @@
 """Replay a recorded run (a bag from ``simulate --bag`` or from ``ros2 bag record`` on the
 harvester) against new controller parameters.
 
+Messages are read through the nodes' conversions (``nodes/conversions.py``: REP-103 on the
+wire, core frames here). Times are header stamps in seconds from the bag's time origin (the
+recorder's, else the first odometry stamp); ``track_command`` has no header, so its log times
+are moved onto the stamp clock by the median log-minus-stamp offset of odometry.
+
 Open loop (:func:`replay_open_loop`): the recorded camera frames (``lettuce/detections``) and
 poses (``odom``) are fed to a fresh RowController stepped every ``mpc.control_period_s`` from
-the bag's time origin (step k at t = k * Delta t, s). Each step ingests the newest frame stamped
+the bag's time origin (step k at t = k * Delta t, s), as the mpc_controller node feeds it. Each step ingests the newest frame stamped
 since the previous step (older ones in between are counted as skipped), with the pose
 interpolated from odometry at the frame's stamp; the step's own pose is odometry at t. The new
-commands are compared with the recorded ``track_command`` in force at t: how often, when and
+commands are compared with the recorded ``track_command`` for that period (the latest sent
+by t + Delta t / 2, allowing for compute and transport time): how often, when and
 where (tip position along the row, m) they differ, and the solve times of both.
 
 Closed loop (:func:`reconstruct_row` + :func:`replay_closed_loop`): the row is rebuilt from the
@@ -117,11 +123,13 @@ class BagRun:
                 "p99": max(x.get("solve_p99_ms", 0.0) for x in w),
                 "max": max(x.get("solve_max_ms", 0.0) for x in w)}
 
-    def command_at(self, t: float) -> int | None:
-        """The recorded command in force at t (the latest sent at or before t)."""
+    def command_at(self, t: float, lead_s: float = 0.0) -> int | None:
+        """The recorded command sent latest at or before t + ``lead_s`` (s). The open loop
+        uses half a control period as lead: the command a controller decided for the period
+        at t, even if it was logged a little after t (compute and transport time)."""
         if self.cmd_t is None or self.cmd is None:
             return None
-        i = int(np.searchsorted(self.cmd_t, t + EPS_S, side="right")) - 1
+        i = int(np.searchsorted(self.cmd_t, t + lead_s + EPS_S, side="right")) - 1
         return None if i < 0 else int(self.cmd[i])
 
 
@@ -162,10 +170,12 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
         raise BagError(f"{p}: detections are in frame(s) {sorted(frames)}; expected base_link")
     custom = bm.custom
     odom_ns = np.array([stamp_to_ns(m.header.stamp) for _, m in odom], dtype=np.int64)
+    # Int8 topics have no header: put their log (receive) times on the header-stamp clock with
+    # the median log-minus-stamp offset of odometry (0 for simulator bags; with a graph on
+    # /clock recorded without --use-sim-time it is the wall-minus-sim offset).
+    offset = int(np.median(np.array([t for t, _ in odom], dtype=np.int64) - odom_ns))
     if CUSTOM + "time_origin_ns" in custom:
         origin = int(custom[CUSTOM + "time_origin_ns"])
-    elif msgs.get(T_COMMAND):
-        origin = int(msgs[T_COMMAND][0][0])
     else:
         origin = int(odom_ns[0])
 
@@ -182,11 +192,11 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
                  custom=dict(custom))
     if msgs.get(T_COMMAND):
         t_cmd = bm.resolved[T_COMMAND]
-        run.cmd_t = rel([t for t, _ in msgs[T_COMMAND]])
+        run.cmd_t = rel([t - offset for t, _ in msgs[T_COMMAND]])
         run.cmd = np.array([int(_convert(p, t_cmd, i, cv.int8_to_command, m))
                             for i, (_, m) in enumerate(msgs[T_COMMAND])], dtype=int)
     if msgs.get(T_STATE):
-        run.state_t = rel([t for t, _ in msgs[T_STATE]])
+        run.state_t = rel([t - offset for t, _ in msgs[T_STATE]])
         run.state = np.array([m.data for _, m in msgs[T_STATE]], dtype=int)
     for _, m in msgs.get(T_DIAG, []):
         for st in cv.diagnostic_array_to_statuses(m):
@@ -359,7 +369,7 @@ def replay_open_loop(run: BagRun, cfg: ControllerConfig) -> OpenLoopResult:
         ts.append(t)
         ys.append(tip_position(pose, d_h)[1])
         new.append(int(out.command))
-        r = run.command_at(t)
+        r = run.command_at(t, 0.5 * dt)
         rec.append(-1 if r is None else r)
         status.append(out.status)
     covered = bool(ts) and ts[-1] + dt + EPS_S >= float(run.odom_t[-1])

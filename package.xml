@@ -12,6 +12,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -29,6 +30,7 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-msgpack</exec_depend>  <!-- python-can udp_multicast: sim.launch.py -->
   <!-- cantools and rosbags have no rosdep keys: pip install -r requirements.txt (README) -->
 
   <test_depend>python3-pytest</test_depend>

@@ -269,7 +269,7 @@ def config_dir() -> Path:
         from ament_index_python.packages import get_package_share_directory  # type: ignore
 
         candidates.append(Path(get_package_share_directory("lettuce_harvester")) / "config")
-    except Exception:  # noqa: BLE001 - ament_index is optional
+    except Exception:
         pass
     for c in candidates:
         if c.is_dir():

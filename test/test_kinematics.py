@@ -9,9 +9,20 @@ import pytest
 
 from lettuce_harvester.control.commands import TrackCommand, track_toggles
 from lettuce_harvester.control.geometry import (
-    CameraWindow, Pose, VehicleGeometry, field_to_vehicle, tip_position, vehicle_to_field)
+    CameraWindow,
+    Pose,
+    VehicleGeometry,
+    field_to_vehicle,
+    tip_position,
+    vehicle_to_field,
+)
 from lettuce_harvester.control.kinematics import (
-    advance, body_rates, integrate, track_speeds, turning_radius)
+    advance,
+    body_rates,
+    integrate,
+    track_speeds,
+    turning_radius,
+)
 
 D_T, V_ON = 1.35, 0.06
 

@@ -10,7 +10,11 @@ from lettuce_harvester.control.config import ControllerConfig, make_controller
 from lettuce_harvester.control.cost import DiscreteProblem, QuadraticCost
 from lettuce_harvester.control.reference import build_reference
 from lettuce_harvester.control.solvers import (
-    EnumerationSolver, NeighbourhoodSolver, SphereDecoder, make_solver)
+    EnumerationSolver,
+    NeighbourhoodSolver,
+    SphereDecoder,
+    make_solver,
+)
 from lettuce_harvester.control.timestate import TimeStateModel, mu2_turn
 from lettuce_harvester.sim.closed_loop import run_closed_loop
 from lettuce_harvester.sim.scenarios import scenario
@@ -41,7 +45,7 @@ class _Recorder:
     def __init__(self, inner: SphereDecoder) -> None:
         self.inner, self.problems = inner, []
 
-    def solve(self, problem, warm_start=None, time_budget_s=None):  # noqa: ANN001, ANN201
+    def solve(self, problem, warm_start=None, time_budget_s=None):  # noqa: ANN001
         self.problems.append((problem, warm_start))
         return self.inner.solve(problem, warm_start, time_budget_s)
 

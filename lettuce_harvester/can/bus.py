@@ -93,7 +93,7 @@ class BusManager:
             return False
         try:
             self.bus = self.factory(self.params)
-        except Exception as exc:  # noqa: BLE001 - any interface error must not crash us
+        except Exception as exc:
             self.counters["open_failures"] += 1
             self.last_error = f"open {self.params.interface}/{self.params.channel}: {exc}"
             self.next_attempt_s = now_s + self.backoff_s
@@ -118,7 +118,7 @@ class BusManager:
         if bus is not None:
             try:
                 bus.shutdown()
-            except Exception as exc:  # noqa: BLE001 - shutting down a broken bus may fail
+            except Exception as exc:
                 log.debug("bus shutdown failed: %s", exc)
 
     def fault(self, now_s: float, reason: str, last_words: can.Message | None = None) -> None:
@@ -129,7 +129,7 @@ class BusManager:
             try:
                 self.bus.send(last_words, timeout=self.params.send_timeout_s)
                 self.counters["frames_sent"] += 1
-            except Exception:  # noqa: BLE001 - best effort on a faulty bus
+            except Exception:
                 self.counters["send_errors"] += 1
         self.close()
         self.next_attempt_s = now_s + self.backoff_s
@@ -155,7 +155,7 @@ class BusManager:
             return False
         try:
             self.bus.send(msg, timeout=self.params.send_timeout_s)
-        except Exception as exc:  # noqa: BLE001 - can.CanError, OSError, ... all count
+        except Exception as exc:
             self.counters["send_errors"] += 1
             self._consecutive_send_errors += 1
             self.last_error = f"send: {exc}"
@@ -181,7 +181,7 @@ class BusManager:
         for _ in range(limit):
             try:
                 msg = self.bus.recv(timeout=0.0)
-            except Exception as exc:  # noqa: BLE001 - interface vanished, driver error, ...
+            except Exception as exc:
                 self.counters["receive_errors"] += 1
                 self.last_error = f"receive: {exc}"
                 self.fault(now_s, "receive_error", last_words() if last_words else None)
@@ -226,7 +226,7 @@ class BusManager:
             return
         try:
             state: Any = getattr(bus, "state", can.BusState.ACTIVE)
-        except Exception:  # noqa: BLE001 - not every interface reports its state
+        except Exception:
             return
         if state == can.BusState.ERROR:
             self.counters["bus_off_events"] += 1

@@ -247,7 +247,7 @@ class HarvesterProtocol:
                             f"0x{self.crc(frame_id, data):02X}")
         try:
             sig = message.decode(data, decode_choices=False, scaling=False)
-        except Exception as exc:  # noqa: BLE001 - cantools raises several types; refuse all
+        except Exception as exc:
             return Rejected(Reject.BAD_SIGNAL, f"{message.name}: {exc}")
         if frame_id == self.cmd_id:
             return self._command(sig)

@@ -65,7 +65,7 @@ class RealTimeRunner:
         with self._cond:
             self.bridge.shutdown(self.clock())
 
-    def __enter__(self) -> RealTimeRunner:  # noqa: PYI034 - typing.Self needs 3.11
+    def __enter__(self) -> RealTimeRunner:
         return self.start()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -87,7 +87,7 @@ class RealTimeRunner:
                 now = self.clock()
                 try:
                     self.bridge.tick(now)
-                except Exception as exc:  # noqa: BLE001 - the loop must survive anything
+                except Exception as exc:
                     self.loop_errors += 1
                     self.last_loop_error = repr(exc)
                 deadline = self.bridge.next_deadline_s()

@@ -99,7 +99,7 @@ class CanBridgeNode(LifecycleNode):
         """STOP on the bus and close it (process exit; works after rclpy shut down too)."""
         try:
             t = now_s(self)
-        except Exception:  # noqa: BLE001 - the context may be gone at exit
+        except Exception:
             import time
 
             t = time.monotonic()

@@ -284,7 +284,7 @@ class LettuceDetector:
             if bgr is None:
                 return self._refuse(reason, detail, t0)
             return self._detect(bgr, t0)
-        except Exception as exc:  # noqa: BLE001 - the contract: never raise out of detect
+        except Exception as exc:
             return self._refuse("internal", f"{type(exc).__name__}: {exc}", t0)
 
     def _refuse(self, reason: str, detail: str, t0: float) -> DetectionResult:

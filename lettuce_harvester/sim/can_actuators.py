@@ -133,5 +133,5 @@ class CanActuators:
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception as exc:  # noqa: BLE001 - interpreter shutdown
+        except Exception as exc:
             log.debug("closing CanActuators failed: %s", exc)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..control.geometry import VehicleGeometry
-from ..params import build, check_known, config_dir, load_params_file, parse_overrides, param
+from ..params import build, check_known, config_dir, load_params_file, param, parse_overrides
 from .field import Field, load_field
 from .scenarios import SCENARIOS, scenario
 

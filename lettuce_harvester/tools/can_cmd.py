@@ -332,7 +332,7 @@ def cmd_monitor(args: argparse.Namespace, protocol: HarvesterProtocol,
 
     try:
         bus = open_bus(cfg.bus)
-    except Exception as exc:  # noqa: BLE001 - any interface error: report, exit 2
+    except Exception as exc:
         print(f"lettuce-harvester can monitor: cannot open {cfg.bus.interface}/"
               f"{cfg.bus.channel}: {exc}", file=sys.stderr)
         return 2

@@ -174,6 +174,12 @@ def _register_optional(sub: argparse._SubParsersAction) -> None:
     from . import detect_cmd
 
     detect_cmd.register(sub)
+    from . import can_cmd
+
+    can_cmd.register(sub)
+    from . import bag_cmd
+
+    bag_cmd.register(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .base import SolveResult, Solver
+from .base import Solver, SolveResult
 from .enumeration import EnumerationSolver
 from .neighbourhood import NeighbourhoodSolver
 from .sphere_decoder import SphereDecoder

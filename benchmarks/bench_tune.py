@@ -52,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"best #{best.index} {best.overrides}: max |d_lc| "
               f"{1000 * (a['max_abs_d_lc'] or float('nan')):.2f} mm, "
               f"{a['command_changes']} command changes")
-    print(f"timing-dependent points (solver hit its wall-clock budget): "
-          f"{sum(p.agg['timing_dependent'] for p in res.points)}")
+    print(f"points whose p99 solve time exceeds mpc.time_budget_s (flagged slow): "
+          f"{sum(p.agg['slow'] for p in res.points)}; evaluated with the wall-clock budget "
+          "lifted (deterministic)")
     return 0
 
 

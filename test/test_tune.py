@@ -25,9 +25,7 @@ from lettuce_harvester.tools.tune import (
     sweep,
 )
 
-# The solver's wall-clock budget is lifted so results depend on the problem only (on a loaded
-# machine a 20 ms budget can cut a search short at different nodes in different runs).
-BASE_SET = ["mpc.time_budget_s=1.0"]
+BASE_SET = ["mpc.switch_penalty=0.2"]
 GRID = ["mpc.switch_penalty=0.0,0.4"]
 
 
@@ -88,7 +86,9 @@ def test_sweep_deterministic_in_process_and_with_two_workers(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The same tiny sweep (2 points x 2 rows) in-process and through the CLI with 2 worker
     processes gives identical per-row d_lc, command changes and steps, the same table order,
-    Pareto front and best point; best_params.yaml loads back as the best point's params."""
+    Pareto front and best point (the sweep lifts the solver's wall-clock budget by default, so
+    CPU load cannot change a result); best_params.yaml loads back as the best point's params
+    with the configured budget."""
     from lettuce_harvester.tools import bag_cmd
 
     files = _rows(tmp_path)
@@ -117,6 +117,7 @@ def test_sweep_deterministic_in_process_and_with_two_workers(
     assert doc["pareto"] == res1.pareto() and doc["best"] == res1.best().index
     best = load_controller_config(out / "best_params.yaml")
     assert best == base.replace(res1.best().overrides)
+    assert best.mpc.time_budget_s == base.mpc.time_budget_s == 0.02
     assert (out / "pareto.png").stat().st_size > 0
     assert (out / "results.csv").read_text().count("\n") == 3
 

@@ -61,7 +61,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     grid = parse_grid(args.grid, base)
     rows = rows_from_sources(base, args.bag or [], args.field or [], args.scenario or [])
     res = sweep(rows, base, grid, workers=args.workers, scheduler=args.scheduler,
-                progress=not args.json, max_dlc_m=args.max_dlc / 1000.0)
+                progress=not args.json, max_dlc_m=args.max_dlc / 1000.0,
+                wall_budget=args.wall_budget)
     files = write_outputs(res, Path(args.out)) if args.out else []
     if args.json:
         print(json.dumps(res.to_dict()))
@@ -104,6 +105,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run on a Dask cluster (tcp://host:port; needs dask.distributed)")
     p.add_argument("--max-dlc", type=float, default=10.0, metavar="MM",
                    help="max |d_lc| the best point must keep, mm (default 10)")
+    p.add_argument("--wall-budget", action="store_true",
+                   help="evaluate with the configured mpc.time_budget_s (results then depend "
+                   "on CPU load); default: budget lifted, deterministic")
     p.add_argument("--out", metavar="DIR",
                    help="folder for results.json/.csv, pareto.png, best_params.yaml")
     p.add_argument("--json", action="store_true", help="print one JSON object")

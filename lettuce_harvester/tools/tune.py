@@ -11,9 +11,16 @@ depend on the number of workers or on completion order.
 Per point, over all rows: ``max_abs_d_lc`` (m, the worst head of any row; None when a head was
 never reached), ``mean_abs_d_lc`` (m, over all reached heads), ``command_changes`` (sum),
 ``heads`` / ``heads_reached``, ``deadline_misses`` and ``budget_exceeded`` (sums), ``complete``
-(every row ran to its end). A point whose solver hit its wall-clock ``mpc.time_budget_s`` is
-flagged ``timing_dependent``: its result may differ between runs (set the budget to 1 s to
-make a sweep depend on the problem only).
+(every row ran to its end), ``solve_p99_ms`` (the worst row's p99 solve time).
+
+Determinism: the solver's wall-clock budget ``mpc.time_budget_s`` cuts a search short at a
+point that depends on CPU load, so by default the sweep evaluates every point with that budget
+lifted to its maximum (1 s; the node budget ``mpc.max_nodes`` still applies and is
+deterministic): the results are those of a machine fast enough never to hit the clock, and do
+not depend on workers, load or order. Points whose p99 solve time exceeds the configured budget
+are flagged ``slow`` (they would hit it on this machine). ``wall_budget=True``
+(``--wall-budget``) evaluates with the configured budget instead; a point that then hit it is
+flagged ``timing_dependent``. ``best_params.yaml`` always keeps the configured budget.
 
 Best point (documented rule): among complete points that reached every head with
 max |d_lc| <= ``max_dlc_m``, the fewest command changes (ties: smaller max |d_lc|, then grid
@@ -273,8 +280,9 @@ def _run_tasks(tasks: list[tuple[int, int, dict[str, Any], TuneRow]], workers: i
 
 def sweep(rows: Sequence[TuneRow], base: ControllerConfig, grid: dict[str, list[Any]],
           workers: int = 1, scheduler: str | None = None, progress: bool = False,
-          max_dlc_m: float = DEFAULT_MAX_DLC_M) -> SweepResult:
-    """Simulate every grid point on every row; deterministic for the same inputs."""
+          max_dlc_m: float = DEFAULT_MAX_DLC_M, wall_budget: bool = False) -> SweepResult:
+    """Simulate every grid point on every row; deterministic for the same inputs unless
+    ``wall_budget`` (see the module doc)."""
     if workers < 1:
         raise ValueError(f"--workers {workers} must be >= 1")
     points = grid_points(grid)
@@ -283,6 +291,8 @@ def sweep(rows: Sequence[TuneRow], base: ControllerConfig, grid: dict[str, list[
     for i, over in enumerate(points):
         flat = dict(base_flat)
         flat.update(over)
+        if not wall_budget:
+            flat["mpc.time_budget_s"] = 1.0
         for j, row in enumerate(rows):
             tasks.append((i, j, flat, row))
     bar = None
@@ -304,6 +314,9 @@ def sweep(rows: Sequence[TuneRow], base: ControllerConfig, grid: dict[str, list[
     for i, over in enumerate(points):
         per_row = [results[(i, j)] for j in range(len(rows))]
         out.append(PointResult(i, over, per_row, aggregate(per_row)))
+    for p in out:
+        budget = float(p.overrides.get("mpc.time_budget_s", base.mpc.time_budget_s))
+        p.agg["slow"] = p.agg["solve_p99_ms"] > 1000.0 * budget
     return SweepResult(dict(grid), list(rows), base, out, max_dlc_m)
 
 
@@ -327,6 +340,7 @@ def format_table(res: SweepResult) -> str:
         flags = ("best " if best is not None and p.index == best.index else "") + \
             ("pareto " if p.index in front else "") + \
             ("timing " if a["timing_dependent"] else "") + \
+            ("slow " if a.get("slow") else "") + \
             ("" if a["complete"] else "INCOMPLETE")
         cells.append([str(p.index), *(json.dumps(p.overrides[k]) for k in keys),
                       _mm(a["max_abs_d_lc"]), _mm(a["mean_abs_d_lc"]),

@@ -9,9 +9,9 @@ virtual bus, with a second bus on the same channel listening.
 * latency: ``--changes`` command changes at random 5-30 ms intervals; latency is the frame's
   bus time stamp (``time.time()`` taken by the virtual bus inside ``send``) minus
   ``time.time()`` just before ``set_command``. Target p99 <= 1 ms.
-* jitter (``--rt-priority N``: runner thread at SCHED_FIFO N): ``--jitter-s`` seconds of an unchanged command (refreshed every period by the
-  "controller"): intervals between consecutive frames vs ``period_s`` (40 ms). Target
-  p99 |interval - period| <= 1 ms.
+* jitter (``--rt-priority N``: runner thread at SCHED_FIFO N): ``--jitter-s`` seconds of an
+  unchanged command (refreshed every period by the "controller"): intervals between
+  consecutive frames vs ``period_s`` (40 ms). Target p99 |interval - period| <= 1 ms.
 * stepped core: ``--sim-s`` seconds of the closed-loop pattern through ``CanActuators``
   (bridge -> virtual bus -> ECU emulator, event-stepped); reported as simulated/wall speed-up.
   Target >= 50x real time (so the CAN path costs the simulator little).

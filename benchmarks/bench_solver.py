@@ -20,7 +20,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lettuce_harvester.control.config import ControllerConfig, make_controller
-from lettuce_harvester.control.solvers import EnumerationSolver, NeighbourhoodSolver, SphereDecoder
+from lettuce_harvester.control.cost import DiscreteProblem
+from lettuce_harvester.control.solvers import (
+    EnumerationSolver,
+    NeighbourhoodSolver,
+    SolveResult,
+    SphereDecoder,
+)
 from lettuce_harvester.sim.closed_loop import run_closed_loop
 from lettuce_harvester.sim.scenarios import scenario
 
@@ -29,7 +35,8 @@ class _Recorder:
     def __init__(self, inner: SphereDecoder) -> None:
         self.inner, self.problems = inner, []
 
-    def solve(self, problem, warm_start=None, time_budget_s=None):  # noqa: ANN001
+    def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
+              time_budget_s: float | None = None) -> SolveResult:
         self.problems.append((problem, warm_start))
         return self.inner.solve(problem, warm_start, time_budget_s)
 

@@ -244,7 +244,8 @@ def parse_overrides(items: Iterable[str], source: str = "--set") -> dict[str, An
         try:
             out[key.strip()] = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            raise ParamError(f"{source}: value of {key.strip()!r} is not valid YAML: {exc}") from None
+            raise ParamError(
+                f"{source}: value of {key.strip()!r} is not valid YAML: {exc}") from None
     return out
 
 

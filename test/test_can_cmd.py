@@ -1,4 +1,5 @@
-"""``lettuce-harvester can decode|send|monitor`` on logs written by python-can and a virtual bus."""
+"""``lettuce-harvester can decode|send|monitor`` on logs written by python-can and a virtual
+bus."""
 
 from __future__ import annotations
 

@@ -36,7 +36,9 @@ def frame() -> tuple[np.ndarray, np.ndarray]:
     return f.image, f.truth.heads_vehicle[f.truth.in_window]
 
 
-def test_json_lines_with_head_fields(tmp_path: Path, frame, capsys) -> None:
+def test_json_lines_with_head_fields(
+        tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
+        capsys: pytest.CaptureFixture[str]) -> None:
     """--json prints one JSON object per image with u, v, x, y, radius, confidence per head,
     and the positions match the rendered truth to 10 mm."""
     image, truth = frame
@@ -53,8 +55,9 @@ def test_json_lines_with_head_fields(tmp_path: Path, frame, capsys) -> None:
         assert np.min(np.hypot(*(xy - g).T)) < 0.010
 
 
-def test_resized_jpeg_scales_intrinsics_and_writes_overlay(tmp_path: Path, frame,
-                                                           capsys) -> None:
+def test_resized_jpeg_scales_intrinsics_and_writes_overlay(
+        tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
+        capsys: pytest.CaptureFixture[str]) -> None:
     """A 2x JPEG of the same frame gives the same ground positions (scaled intrinsics, noted
     in the JSON) and --out writes an overlay image of the input's size."""
     image, truth = frame
@@ -72,7 +75,9 @@ def test_resized_jpeg_scales_intrinsics_and_writes_overlay(tmp_path: Path, frame
     assert not np.array_equal(overlay, cv2.imread(str(path)))
 
 
-def test_other_aspect_ratio_is_refused_clearly(tmp_path: Path, frame, capsys) -> None:
+def test_other_aspect_ratio_is_refused_clearly(
+        tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
+        capsys: pytest.CaptureFixture[str]) -> None:
     """A 16:9 image cannot be mapped onto a 4:3 calibration: exit 1 and a message saying
     why and what to pass; other images in the same call are still processed."""
     image, _ = frame
@@ -86,7 +91,8 @@ def test_other_aspect_ratio_is_refused_clearly(tmp_path: Path, frame, capsys) ->
     assert "ok.png:" in captured.out and "head(s)" in captured.out
 
 
-def test_unreadable_file_and_bad_camera_file(tmp_path: Path, capsys) -> None:
+def test_unreadable_file_and_bad_camera_file(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A non-image gives exit 1 with a message; an invalid camera file gives exit 2 naming
     the key and range."""
     junk = tmp_path / "junk.png"
@@ -99,7 +105,9 @@ def test_unreadable_file_and_bad_camera_file(tmp_path: Path, capsys) -> None:
     assert "intrinsics.fx" in capsys.readouterr().err
 
 
-def test_camera_option_accepts_a_bare_calibration(tmp_path: Path, frame, capsys) -> None:
+def test_camera_option_accepts_a_bare_calibration(
+        tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
+        capsys: pytest.CaptureFixture[str]) -> None:
     """--camera with a ROS camera_info YAML (no params-file layout) sets the intrinsics: a
     principal point 63 px further right moves every head 0.1 m to the left (1 m / 630 px)."""
     image, _ = frame

@@ -56,7 +56,7 @@ def test_unreadable_and_malformed_files_name_the_file(tmp_path: Path) -> None:
         load_params_file(tmp_path / "missing.yaml", "x")
     bad = tmp_path / "bad.yaml"
     bad.write_text("x: [1, 2\n")
-    with pytest.raises(ParamError, match="bad.yaml: not valid YAML"):
+    with pytest.raises(ParamError, match=r"bad\.yaml: not valid YAML"):
         load_params_file(bad, "x")
 
 

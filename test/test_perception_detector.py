@@ -18,11 +18,12 @@ from lettuce_harvester.params import ParamError, config_dir, to_flat
 from lettuce_harvester.perception.camera_model import CameraModel
 from lettuce_harvester.perception.detector import (
     DetectorParams,
+    Head,
     LettuceDetector,
     load_camera_config,
 )
 from lettuce_harvester.perception.segmentation import excess_green, to_uint8, vegetation_mask
-from lettuce_harvester.sim.camera_render import RenderConditions, SceneRenderer
+from lettuce_harvester.sim.camera_render import RenderConditions, RenderedFrame, SceneRenderer
 from lettuce_harvester.sim.field import Field
 
 ROW = np.column_stack((np.array([0.01, -0.02, 0.015, 0.0, -0.01, 0.02, 0.0]),
@@ -40,7 +41,7 @@ def mature() -> SceneRenderer:
     return SceneRenderer(Field(lettuce=ROW, weeds=WEEDS), seed=12, style="mature")
 
 
-def _match(frame, heads, tol_m: float = 0.010) -> tuple[int, int, int]:
+def _match(frame: RenderedFrame, heads: list[Head], tol_m: float = 0.010) -> tuple[int, int, int]:
     """(required heads found, required heads missed, detections in the window matching
     nothing) with ``tol_m`` metres tolerance."""
     gt = frame.truth.heads_vehicle[frame.truth.in_window]

@@ -12,6 +12,7 @@ from lettuce_harvester.control.reference import build_reference
 from lettuce_harvester.control.solvers import (
     EnumerationSolver,
     NeighbourhoodSolver,
+    SolveResult,
     SphereDecoder,
     make_solver,
 )
@@ -45,7 +46,8 @@ class _Recorder:
     def __init__(self, inner: SphereDecoder) -> None:
         self.inner, self.problems = inner, []
 
-    def solve(self, problem, warm_start=None, time_budget_s=None):  # noqa: ANN001
+    def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
+              time_budget_s: float | None = None) -> SolveResult:
         self.problems.append((problem, warm_start))
         return self.inner.solve(problem, warm_start, time_budget_s)
 

@@ -139,7 +139,8 @@ class BusManager:
 
     def _healthy(self, now_s: float) -> None:
         """Reset the back-off once the bus has worked for reconnect_max_s (no flapping reset)."""
-        if self.opened_at_s is not None and now_s - self.opened_at_s >= self.params.reconnect_max_s:
+        opened = self.opened_at_s
+        if opened is not None and now_s - opened >= self.params.reconnect_max_s:
             self.backoff_s = self.params.reconnect_initial_s
 
     # ------------------------------------------------------------------ traffic

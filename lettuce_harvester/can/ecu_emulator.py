@@ -164,7 +164,7 @@ class EcuEmulator:
             self._set_relays(now_s)
 
     def _set_relays(self, t_s: float) -> None:
-        real = tuple(d if s is None else s for d, s in zip(self.drive, self.stuck))
+        real = tuple(d if s is None else s for d, s in zip(self.drive, self.stuck, strict=True))
         relays = (bool(real[0]), bool(real[1]))
         if relays != self.relays:
             self.relays = relays

@@ -163,7 +163,8 @@ def _data_ids(message: cantools.database.can.Message) -> tuple[int, ...]:
 
 
 class HarvesterProtocol:
-    """Encode and decode TRACK_CMD / TRACK_STATUS with the DBC (default ``config/harvester.dbc``)."""
+    """Encode and decode TRACK_CMD / TRACK_STATUS with the DBC (default
+    ``config/harvester.dbc``)."""
 
     def __init__(self, dbc_path: str | Path | None = None) -> None:
         path = Path(dbc_path) if dbc_path is not None else default_dbc_path()

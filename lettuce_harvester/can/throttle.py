@@ -19,7 +19,9 @@ class ThrottledLog:
         self._suppressed: dict[str, int] = {}
 
     def report(self, kind: str, now_s: float, text: str, level: int = logging.WARNING) -> bool:
-        """Count one ``kind`` event; log it unless one was logged < interval_s ago. True = logged."""
+        """Count one ``kind`` event; log it unless one was logged < interval_s ago.
+
+        True = logged."""
         self.counts[kind] = self.counts.get(kind, 0) + 1
         last = self._last_logged_s.get(kind)
         if last is not None and now_s - last < self.interval_s:

@@ -2,9 +2,9 @@
 never becomes a waypoint the harvester steers through.
 
 Confirmed tracks are decided in order along the row. Each is compared with the row predicted
-by the heads accepted before it (a ridge-regularised line through the last ``history`` of them; with
-one head, a line through it along the row axis; with none, the line through the harvest unit
-tip): within ``gate_m`` (``initial_gate_m`` before the first head) it is accepted for good,
+by the heads accepted before it (a ridge-regularised line through the last ``history`` of them;
+with one head, a line through it along the row axis; with none, the line through the harvest
+unit tip): within ``gate_m`` (``initial_gate_m`` before the first head) it is accepted for good,
 otherwise it is rejected for now and looked at again next step. Two heads closer than
 ``min_spacing_m`` along the row cannot both be heads: the later candidate is rejected.
 A weed inside the row and within the gate cannot be told from a head by position alone: that

@@ -2,11 +2,11 @@
 
 Each frame's detections (vehicle frame, metres) are moved into the field frame with the pose at
 the frame's stamp, so the vehicle's motion is compensated, and associated greedily to the
-nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits in at least ``confirm_ratio`` of the frames
-it was in view for; an unconfirmed
-track that is missed ``max_misses`` times in a row while in view dies (spurious blobs), a
-confirmed one only after ``max_misses_confirmed`` (a head hidden for a while is kept). Tracks
-out of view are kept until the harvest unit tip has passed them by ``drop_behind_m``.
+nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits in at least
+``confirm_ratio`` of the frames it was in view for; an unconfirmed track that is missed
+``max_misses`` times in a row while in view dies (spurious blobs), a confirmed one only after
+``max_misses_confirmed`` (a head hidden for a while is kept). Tracks out of view are kept
+until the harvest unit tip has passed them by ``drop_behind_m``.
 """
 
 from __future__ import annotations

@@ -312,7 +312,7 @@ def _paint_weed(cv: _Canvas, x: float, y: float, seed: int | list[int]) -> None:
             cv.line(pts, color, rng.uniform(0.002, 0.004), _WEED)
     elif kind == 1:
         color = _rgb(rng, (55, 120, 30), (100, 165, 55))
-        for k in range(int(rng.integers(3, 6))):
+        for _ in range(int(rng.integers(3, 6))):
             a = rng.uniform(0, 2 * np.pi)
             cv.poly(_leaf_outline(c, a, size * rng.uniform(0.6, 1.0), size * 0.5, rng, 8),
                     color, _WEED)

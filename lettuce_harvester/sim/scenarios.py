@@ -20,6 +20,7 @@ from .field import Conditions, Field
 ROW_X = 0.300  # m, the row's nominal lateral position (= the paper's start x)
 SPACING = 0.30  # m between heads
 PAPER_OFFSETS_M = (0.000, 0.020, -0.015, 0.030, 0.010, -0.025, 0.015, -0.010, 0.025, 0.000)
+IDEAL = Conditions()  # no noise, slip or latency (frozen, so one shared default is safe)
 
 
 def paper() -> Field:
@@ -32,7 +33,7 @@ def paper() -> Field:
 def _row(name: str, seed: int, jitter_m: float = 0.0, n: int = 20,
          shape: Callable[[np.ndarray], np.ndarray] | None = None,
          gaps: tuple[int, ...] = (), weeds: bool = False,
-         conditions: Conditions = Conditions()) -> Field:
+         conditions: Conditions = IDEAL) -> Field:
     rng = np.random.default_rng(seed)
     y = 0.15 + SPACING * np.arange(n)
     x = ROW_X + (shape(y) if shape is not None else 0.0) + rng.normal(0.0, jitter_m, n)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ def command_changes(commands: list[int]) -> int:
 def count_track_toggles(commands: list[int]) -> int:
     """Relay switchings: a LEFT <-> RIGHT change toggles both tracks."""
     return sum(track_toggles(TrackCommand(a), TrackCommand(b))
-               for a, b in zip(commands[:-1], commands[1:], strict=True))
+               for a, b in itertools.pairwise(commands))
 
 
 def summarise_times(ms: list[float]) -> dict[str, float]:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from .base import Solver, SolveResult
 from .enumeration import EnumerationSolver
 from .neighbourhood import NeighbourhoodSolver
@@ -14,7 +18,7 @@ SOLVERS: dict[str, type] = {
 }
 
 
-def make_solver(name: str, hessian, **kwargs) -> Solver:  # noqa: ANN001 - numpy array
+def make_solver(name: str, hessian: np.ndarray, **kwargs: Any) -> Solver:
     """A solver by name ('sphere', 'neighbourhood', 'enumeration') for a fixed Hessian."""
     try:
         cls = SOLVERS[name]

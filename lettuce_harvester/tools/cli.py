@@ -169,20 +169,25 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _register_optional(sub: argparse._SubParsersAction) -> None:
-    """Subcommands of the perception, CAN and rosbag tools."""
-    from . import detect_cmd
-
-    detect_cmd.register(sub)
-    from . import can_cmd
-
-    can_cmd.register(sub)
-    from . import bag_cmd
-
-    bag_cmd.register(sub)
+# Subcommands of the perception, CAN and rosbag tools, by the module that registers them.
+# They import OpenCV, python-can / cantools or rosbags, so they are loaded only when one of
+# them (or --help) is asked for: `simulate` starts without those imports.
+OPTIONAL_COMMANDS = {"detect": "detect_cmd", "can": "can_cmd", "replay": "bag_cmd",
+                     "tune": "bag_cmd"}
+CORE_COMMANDS = ("simulate", "compare", "scenarios", "params")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _register_optional(sub: argparse._SubParsersAction, argv: Sequence[str] | None) -> None:
+    import importlib
+
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    if words and words[0] in CORE_COMMANDS:
+        return
+    for module in dict.fromkeys(OPTIONAL_COMMANDS.values()):
+        importlib.import_module(f".{module}", __package__).register(sub)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="lettuce-harvester", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("simulate", help="closed-loop simulation of one row")
@@ -197,12 +202,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the built-in rows").set_defaults(func=cmd_scenarios)
     sub.add_parser("params", help="list controller parameters with ranges").set_defaults(
         func=cmd_params)
-    _register_optional(sub)
+    _register_optional(sub, argv)
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (ParamError, FieldError, KeyError, ValueError) as exc:

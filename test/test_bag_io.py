@@ -90,7 +90,7 @@ def test_not_a_bag(tmp_path: Path) -> None:
     with pytest.raises(NotABagError, match="no such file"):
         inspect_bag(tmp_path / "nope")
     (tmp_path / "notes.txt").write_text("x")
-    with pytest.raises(NotABagError, match="no metadata.yaml"):
+    with pytest.raises(NotABagError, match=r"no metadata\.yaml"):
         inspect_bag(tmp_path)
     with pytest.raises(NotABagError, match="not a rosbag2"):
         inspect_bag(tmp_path / "notes.txt")

@@ -145,3 +145,16 @@ def test_no_rows_is_an_error() -> None:
 
     with pytest.raises(ValueError, match="at least one row"):
         rows_from_sources(load_controller_config())
+
+
+def test_scheduler_without_dask_is_a_clear_error() -> None:
+    """Without dask installed, --scheduler names the missing optional extra (with dask, the
+    LocalCluster test above covers it)."""
+    import importlib.util
+
+    if importlib.util.find_spec("dask") is not None:
+        pytest.skip("dask is installed: covered by test_dask_local_cluster")
+    base = load_controller_config()
+    rows = [TuneRow("p", paper(), SimConfig(), "scenario paper")]
+    with pytest.raises(ValueError, match=r"dask\.distributed"):
+        sweep(rows, base, parse_grid(GRID, base), scheduler="tcp://127.0.0.1:1")

@@ -140,7 +140,7 @@ class BagWriter:
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
 
-    def __enter__(self) -> BagWriter:  # noqa: PYI034 - typing.Self needs Python 3.11
+    def __enter__(self) -> BagWriter:
         self._writer.open()
         return self
 
@@ -248,7 +248,7 @@ def _custom_data(path: Path) -> dict[str, str]:
     try:
         doc = yaml.safe_load((path / "metadata.yaml").read_text())
         info = doc["rosbag2_bagfile_information"]
-    except Exception:  # noqa: BLE001 - the reader reports broken metadata itself
+    except Exception:
         return {}
     custom = info.get("custom_data") or {}
     return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, Mapping) else {}
@@ -282,7 +282,7 @@ def _open_reader(path: Path) -> Any:
     reader = highlevel.AnyReader([path], default_typestore=typestore())
     try:
         reader.open()
-    except Exception as exc:  # noqa: BLE001 - every failure to open is reported the same way
+    except Exception as exc:
         raise CorruptBagError(f"{path}: cannot open the bag ({type(exc).__name__}: {exc}); "
                               "truncated or corrupt storage file?") from None
     return reader
@@ -333,7 +333,7 @@ def inspect_bag(path: str | Path) -> BagSummary:
         try:
             for conn, _, _ in reader.messages(connections=conns):
                 summary.topics[conn.topic].read += 1
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise CorruptBagError(f"{p}: reading failed after {summary.read_total} messages "
                                   f"({type(exc).__name__}: {exc}); truncated or corrupt "
                                   "storage file") from None
@@ -393,7 +393,7 @@ def read_topics(path: str | Path, needed: Mapping[str, str],
                 summary.topics[conn.topic].read += 1
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:  # noqa: BLE001
+                except Exception as exc:
                     raise TopicTypeError(
                         f"{p}: cannot decode message {summary.topics[conn.topic].read} on "
                         f"{conn.topic} as {conn.msgtype} ({type(exc).__name__}: {exc}); "
@@ -402,7 +402,7 @@ def read_topics(path: str | Path, needed: Mapping[str, str],
                 done += 1
         except BagError:
             raise
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise CorruptBagError(f"{p}: reading failed after {done} messages "
                                   f"({type(exc).__name__}: {exc}); truncated or corrupt "
                                   "storage file") from None

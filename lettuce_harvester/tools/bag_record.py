@@ -173,10 +173,10 @@ class Verification:
     def text(self) -> str:
         if self.mismatches == 0:
             return f"verified: all {self.steps} logged commands reproduced"
+        why = " (after a solve hit its time budget: timing-dependent)" \
+            if self.timing_dependent else ""
         return (f"commands differ from step {self.first_mismatch} of {self.steps} "
-                f"({self.mismatches} compared steps differ)" + (" (after a solve hit its time budget: "
-                                            "timing-dependent)" if self.timing_dependent
-                                            else ""))
+                f"({self.mismatches} compared steps differ){why}")
 
 
 def regenerate_detections(result: SimResult, sim: SimConfig) -> list[Detections]:

@@ -8,12 +8,13 @@ are moved onto the stamp clock by the median log-minus-stamp offset of odometry.
 
 Open loop (:func:`replay_open_loop`): the recorded camera frames (``lettuce/detections``) and
 poses (``odom``) are fed to a fresh RowController stepped every ``mpc.control_period_s`` from
-the bag's time origin (step k at t = k * Delta t, s), as the mpc_controller node feeds it. Each step ingests the newest frame stamped
-since the previous step (older ones in between are counted as skipped), with the pose
-interpolated from odometry at the frame's stamp; the step's own pose is odometry at t. The new
-commands are compared with the recorded ``track_command`` for that period (the latest sent
-by t + Delta t / 2, allowing for compute and transport time): how often, when and
-where (tip position along the row, m) they differ, and the solve times of both.
+the bag's time origin (step k at t = k * Delta t, s), as the mpc_controller node feeds it.
+Each step ingests the newest frame stamped since the previous step (older ones in between are
+counted as skipped), with the pose interpolated from odometry at the frame's stamp; the step's
+own pose is odometry at t. The new commands are compared with the recorded ``track_command``
+for that period (the latest sent by t + Delta t / 2, allowing for compute and transport time):
+how often, when and where (tip position along the row, m) they differ, and the solve times of
+both (recorded: the simulator's metrics, or the node's 1 Hz diagnostics windows).
 
 Closed loop (:func:`reconstruct_row` + :func:`replay_closed_loop`): the row is rebuilt from the
 bag -- every frame's heads moved to the field frame with the odometry pose at its stamp and

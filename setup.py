@@ -28,6 +28,7 @@ setup(
         "plot": ["matplotlib>=3.6"],
         "tune": ["tqdm>=4.60"],
         "test": ["pytest>=7", "hypothesis>=6.80"],
+        "dask": ["dask[distributed]>=2023.1"],
     },
     zip_safe=True,
     maintainer="lettuce_harvester maintainers",

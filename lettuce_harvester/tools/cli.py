@@ -97,7 +97,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.bag:
         from .bag_cmd import record_run  # rosbag tools (optional extra: rosbags)
 
-        record_run(Path(args.bag), result, storage=args.bag_storage)
+        record_run(Path(args.bag), result, storage=args.bag_storage, sim=sim)
     if args.json:
         print(json.dumps(m))
     else:

@@ -46,7 +46,7 @@ class DiscreteProblem:
     def objectives(self, us: np.ndarray) -> np.ndarray:
         """Objective values of many sequences (M, N) at once."""
         us = np.asarray(us, dtype=float)
-        val = 0.5 * np.einsum("ij,jk,ik->i", us, self.hessian, us) + us @ self.linear
+        val = 0.5 * ((us @ self.hessian) * us).sum(axis=1) + us @ self.linear
         if self.switch_weight:
             sw = np.abs(us[:, 0] - self.u_prev) + np.abs(np.diff(us, axis=1)).sum(axis=1)
             val = val + self.switch_weight * sw

@@ -95,8 +95,10 @@ class MpcPlanner:
         result = self.solver.solve(problem, self._warm, p.time_budget_s)
         solve_ms = 1000.0 * (time.perf_counter() - t0)
         self._warm = result.u.astype(float)
-        z = self.model.predict(z0, result.u * self.mu_turn)
-        predicted = np.column_stack((z[:, 0], pose.y + self.model.dz3_m * np.arange(len(z))))
+        # eq. (22) over the horizon, from the stacked A^k and H_k of the cost (eq. 31)
+        z1 = np.concatenate(([z0[0]], (self.cost.phi @ z0 + self.cost.gamma @ (
+            result.u * self.mu_turn))[0::2]))
+        predicted = np.column_stack((z1, pose.y + self.model.dz3_m * np.arange(len(z1))))
         return Plan(result.u, ref, predicted, result, solve_ms)
 
     def reset(self) -> None:

@@ -13,7 +13,9 @@ exactly, the undecided rows by 0 and each undecided linear term by its minimum o
 The switching penalty w |u[l] - u[l-1]| (u[-1] = the input applied now) involves only decided
 inputs and is added level by level. So the bound is valid for any x, and the search is exact
 with or without the penalty. Children are visited best-first (Schnorr-Euchner) from an
-incumbent given by the warm-start candidates and a local search, which keeps the tree small.
+incumbent given by the warm-start candidates (the previous solution, its shift, the rounded
+relaxation), which keeps the tree small. (A local search on the incumbent was measured to cost
+more than the nodes it saves.)
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import time
 import numpy as np
 
 from ..cost import DiscreteProblem
-from .base import SolveResult, best_of, local_search, warm_candidates
+from .base import SolveResult, best_of, warm_candidates
 from .box_qp import box_qp
 
 _VALUES = (-1.0, 0.0, 1.0)
@@ -44,15 +46,18 @@ class SphereDecoder:
         self._t_rows = [[float(v) for v in t[i, :i]] for i in range(n)]
         self._t_diag = [float(t[i, i]) for i in range(n)]
         self._h = h
+        self._last_x: np.ndarray | None = None  # last relaxed optimum: warm start of box_qp
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
         n, h, g = self.n, self._h, problem.linear
-        x_arr = box_qp(h, g, warm_start)
+        # Consecutive problems differ little, so the last relaxed optimum usually has the right
+        # active set already (one linear solve). Any x in the box keeps the search exact.
+        x_arr = box_qp(h, g, self._last_x if self._last_x is not None else warm_start)
+        self._last_x = x_arr
         grad_arr = h @ x_arr + g
         f_x = float(0.5 * x_arr @ h @ x_arr + g @ x_arr)
-        u0, _ = best_of(problem, warm_candidates(problem, warm_start, x_arr))
-        u0, f0, _ = local_search(problem, u0)
+        u0, f0 = best_of(problem, warm_candidates(problem, warm_start, x_arr))
         # Linear terms per input and value; the cheapest value bounds an undecided input.
         lin = [[float(grad_arr[i] * (v - x_arr[i])) for v in _VALUES] for i in range(n)]
         tail = [0.0] * (n + 1)  # tail[l] = sum_{i >= l} min_v lin[i][v]

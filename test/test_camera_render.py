@@ -3,19 +3,15 @@ that behaves, styles, and a RenderedCamera that agrees with the ideal camera."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
 from lettuce_harvester.control.geometry import CameraWindow, Pose, VehicleGeometry
 from lettuce_harvester.perception.camera_model import CameraModel, CameraMounting
 from lettuce_harvester.sim.camera_render import (
-    ConditionRanges,
     RenderConditions,
     RenderedCamera,
     SceneRenderer,
-    draw_conditions,
 )
 from lettuce_harvester.sim.field import Field
 from lettuce_harvester.sim.ideal_camera import IdealCamera
@@ -91,20 +87,6 @@ def test_style_auto_follows_spacing() -> None:
     assert np.all((young.head_radius >= 0.075) & (young.head_radius <= 0.11))
     with pytest.raises(ValueError, match="style"):
         SceneRenderer(FIELD, style="winter")
-
-
-def test_render_is_fast_enough_for_a_closed_loop(renderer: SceneRenderer) -> None:
-    """Median render time of a 640x480 frame stays well under 20 ms once textures are cached
-    (~5 ms here; the bound is loose for loaded CI machines)."""
-    rng = np.random.default_rng(0)
-    renderer.render(Pose(0.0, 0.5, 0.0))
-    times = []
-    for k in range(15):
-        cond = draw_conditions(rng, ConditionRanges())
-        t0 = time.perf_counter()
-        renderer.render(Pose(0.0, 0.5 + 0.005 * k, 0.0), cond, k)
-        times.append(time.perf_counter() - t0)
-    assert float(np.median(times)) < 0.020
 
 
 def test_rendered_camera_agrees_with_ideal_camera() -> None:

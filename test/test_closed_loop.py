@@ -82,3 +82,18 @@ def test_can_path_gives_identical_results(name: str) -> None:
     via_can = simulate(scenario(name), cfg, SimConfig(sim=SimParams(actuators="virtual"))).metrics
     assert via_can["d_lc"] == pytest.approx(direct["d_lc"], abs=1e-9)
     assert via_can["command_changes"] == direct["command_changes"]
+
+
+def test_rendered_camera_closed_loop_short_row() -> None:
+    """render -> OpenCV detector -> tracker -> MPC on the first four heads of the paper row
+    (a closed canopy): every head within 10 mm. The full rows are in
+    benchmarks/bench_rendered_loop.py."""
+    pytest.importorskip("cv2")
+    from lettuce_harvester.sim.config import SimParams
+    from lettuce_harvester.sim.field import Field
+
+    full = scenario("paper")
+    short = Field(lettuce=full.lettuce[:4], start=full.start, name="paper4")
+    m = simulate(short, ControllerConfig(), SimConfig(sim=SimParams(camera="rendered"))).metrics
+    assert m["heads_reached"] == 4
+    assert m["max_abs_d_lc"] <= 0.010

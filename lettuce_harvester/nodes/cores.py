@@ -38,7 +38,7 @@ from ..control.detections import Detections
 from ..control.geometry import Pose, VehicleGeometry, tip_position
 from ..control.kinematics import advance, body_rates, track_speeds
 from ..params import ParamError, build
-from ..sim.actuators import DirectActuators
+from ..sim.actuators import DirectActuators, drain_segments
 from ..sim.config import GROUPS as SIM_GROUPS
 from ..sim.config import SimParams
 from ..sim.field import Field
@@ -608,16 +608,7 @@ class EcuActuators:
         new = ecu.transitions[self._read:]
         self._read = len(ecu.transitions)
         self._pending.extend(new)
-        out: list[tuple[float, TrackCommand]] = []
-        t = t_start
-        while self._pending and self._pending[0][0] <= t1_s:
-            t_eff, cmd = self._pending.popleft()
-            if t_eff > t:
-                out.append((t_eff - t, self._current))
-                t = t_eff
-            self._current = cmd
-        if t1_s > t:
-            out.append((t1_s - t, self._current))
+        out, self._current = drain_segments(self._pending, self._current, t_start, t1_s)
         return out
 
     @property

@@ -22,6 +22,29 @@ class Actuators(Protocol):
         """(duration_s, command obeyed) pieces covering [t0_s, t1_s] in order."""
 
 
+def drain_segments(pending: deque[tuple[float, TrackCommand]], current: TrackCommand,
+                   t0_s: float, t1_s: float, same_instant_s: float = 0.0
+                   ) -> tuple[list[tuple[float, TrackCommand]], TrackCommand]:
+    """Turn timed transitions into the (duration_s, command obeyed) pieces of [t0_s, t1_s].
+
+    ``pending`` holds (time the tracks start obeying, command), oldest first; transitions up to
+    ``t1_s`` are consumed. Times closer than ``same_instant_s`` count as one instant (stepped
+    simulated clocks differ in the last bits). Returns the pieces and the command in force at
+    ``t1_s``.
+    """
+    out: list[tuple[float, TrackCommand]] = []
+    t = t0_s
+    while pending and pending[0][0] <= t1_s + same_instant_s:
+        t_eff, cmd = pending.popleft()
+        if t_eff > t + same_instant_s:
+            out.append((t_eff - t, current))
+            t = t_eff
+        current = cmd
+    if t1_s > t:
+        out.append((t1_s - t, current))
+    return out, current
+
+
 class DirectActuators:
     """Tracks obey each command exactly ``latency_s`` seconds after it is sent."""
 
@@ -36,16 +59,7 @@ class DirectActuators:
         self._pending.append((t_s + self.latency_s, TrackCommand(command)))
 
     def segments(self, t0_s: float, t1_s: float) -> list[tuple[float, TrackCommand]]:
-        out: list[tuple[float, TrackCommand]] = []
-        t = t0_s
-        while self._pending and self._pending[0][0] <= t1_s:
-            t_eff, cmd = self._pending.popleft()
-            if t_eff > t:
-                out.append((t_eff - t, self._current))
-                t = t_eff
-            self._current = cmd
-        if t1_s > t:
-            out.append((t1_s - t, self._current))
+        out, self._current = drain_segments(self._pending, self._current, t0_s, t1_s)
         return out
 
     @property

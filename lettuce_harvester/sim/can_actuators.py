@@ -27,6 +27,7 @@ from ..can.ecu_emulator import EcuEmulator
 from ..can.faults import CanFaults, FaultInjectingBus
 from ..can.protocol import HarvesterProtocol
 from ..control.commands import TrackCommand
+from .actuators import drain_segments
 
 log = logging.getLogger(__name__)
 
@@ -77,16 +78,8 @@ class CanActuators:
         new = self.ecu.transitions[self._read:]
         self._read = len(self.ecu.transitions)
         self._ecu_log.extend(new)
-        out: list[tuple[float, TrackCommand]] = []
-        t = t0_s
-        while self._ecu_log and self._ecu_log[0][0] <= t1_s + SAME_INSTANT_S:
-            t_eff, cmd = self._ecu_log.popleft()
-            if t_eff > t + SAME_INSTANT_S:
-                out.append((t_eff - t, self._current))
-                t = t_eff
-            self._current = cmd
-        if t1_s > t:
-            out.append((t1_s - t, self._current))
+        out, self._current = drain_segments(self._ecu_log, self._current, t0_s, t1_s,
+                                            SAME_INSTANT_S)
         return out
 
     @property

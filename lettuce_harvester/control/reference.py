@@ -65,7 +65,10 @@ def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.nda
     z2 = np.where(first, prev, z2)
     z2[0] = z2_now
     ang = np.arctan(z2)
-    centre = np.column_stack((z1h + harvest_offset_m * np.sin(ang),  # eq. 26
-                              z3h - harvest_offset_m * np.cos(ang)))  # eq. 28
-    return Reference(tip=np.column_stack((z1h, z3h)), z2=z2, centre=centre)
+    tip = np.empty((n + 1, 2))
+    tip[:, 0], tip[:, 1] = z1h, z3h
+    centre = np.empty((n + 1, 2))
+    centre[:, 0] = z1h + harvest_offset_m * np.sin(ang)  # eq. 26
+    centre[:, 1] = z3h - harvest_offset_m * np.cos(ang)  # eq. 28
+    return Reference(tip=tip, z2=z2, centre=centre)
 

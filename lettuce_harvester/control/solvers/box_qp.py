@@ -35,6 +35,8 @@ def box_qp(h: np.ndarray, g: np.ndarray, x0: np.ndarray | None = None,
             x[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
         mu = -(h @ x + g)
         mu[free] = 0.0
+        if (np.abs(x) <= 1.0).all() and (mu[upper] >= 0.0).all() and (mu[lower] <= 0.0).all():
+            return x  # KKT conditions hold: the box optimum
         xc = np.clip(x, -1.0, 1.0)
         f = 0.5 * xc @ h @ xc + g @ xc
         if f < best_f:

@@ -14,8 +14,8 @@ The switching penalty w |u[l] - u[l-1]| (u[-1] = the input applied now) involves
 inputs and is added level by level. So the bound is valid for any x, and the search is exact
 with or without the penalty. Children are visited best-first (Schnorr-Euchner) from an
 incumbent given by the warm-start candidates (the previous solution, its shift, the rounded
-relaxation), which keeps the tree small. (A local search on the incumbent was measured to cost
-more than the nodes it saves.)
+relaxation), which keeps the tree small; a cold start (no warm start) also polishes it by local
+search, which on warm-started closed-loop problems costs more than the nodes it saves.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from ..cost import DiscreteProblem
-from .base import SolveResult, best_of, warm_candidates
+from .base import SolveResult, best_of, local_search, warm_candidates
 from .box_qp import box_qp
 
 _VALUES = (-1.0, 0.0, 1.0)
@@ -58,6 +58,8 @@ class SphereDecoder:
         grad_arr = h @ x_arr + g
         f_x = float(0.5 * x_arr @ h @ x_arr + g @ x_arr)
         u0, f0 = best_of(problem, warm_candidates(problem, warm_start, x_arr))
+        if warm_start is None:  # cold start: polish the incumbent (a tighter initial radius)
+            u0, f0, _ = local_search(problem, u0)
         # Linear terms per input and value; the cheapest value bounds an undecided input.
         lin = [[float(grad_arr[i] * (v - x_arr[i])) for v in _VALUES] for i in range(n)]
         tail = [0.0] * (n + 1)  # tail[l] = sum_{i >= l} min_v lin[i][v]

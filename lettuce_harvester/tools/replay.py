@@ -596,6 +596,7 @@ def format_report(rep: ReplayReport) -> str:
         def mm(v: float | None) -> str:
             return "-" if v is None else f"{1000 * v:.1f}"
 
+        lines.append("  (both d_lc against the reconstructed row, so they compare like for like)")
         for label, m in (("recorded", c["recorded"]), ("re-sim", c["resim"])):
             lines.append(f"  {label:8s} heads {m['heads_reached']}/{m['heads']}  max |d_lc| "
                          f"{mm(m['max_abs_d_lc'])} mm  mean {mm(m['mean_abs_d_lc'])} mm  "

@@ -4,6 +4,7 @@ bus."""
 from __future__ import annotations
 
 import argparse
+import copy
 import threading
 import time
 import uuid
@@ -84,6 +85,10 @@ def _write(path: Path, frames: list[can.Message]) -> None:
         return
     with can.Logger(str(path)) as writer:
         for m in frames:
+            # The recording's virtual channel names end in random hex; BLF and ASC writers
+            # turn trailing digits into a channel number, so give them a plain one.
+            m = copy.copy(m)
+            m.channel = 0
             writer.on_message_received(m)
 
 

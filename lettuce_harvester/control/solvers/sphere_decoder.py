@@ -5,7 +5,7 @@ objective f(u) = 1/2 u'Hu + g'u is written around a centre x as the exact identi
 
     f(u) = f(x) + grad(x)'(u - x) + 1/2 ||T (u - x)||^2,    H = T'T, T lower triangular,
 
-with x the box-relaxed optimum (``box_qp``) rather than the unconstrained one, which for this
+with x the box-relaxed optimum (``BoxQP``) rather than the unconstrained one, which for this
 problem lies far outside [-1, 1]^N and would make the sphere loose. T is a "reverse" Cholesky
 factor so that u[0], the input that matters most, is decided first; row l of T involves only
 u[0..l]. Every term is bounded below once u[0..l] is fixed: the decided rows and linear terms
@@ -27,7 +27,7 @@ import numpy as np
 
 from ..cost import DiscreteProblem
 from .base import SolveResult, best_of, local_search, warm_candidates
-from .box_qp import box_qp
+from .box_qp import BoxQP
 
 _VALUES = (-1.0, 0.0, 1.0)
 
@@ -46,15 +46,14 @@ class SphereDecoder:
         self._t_rows = [[float(v) for v in t[i, :i]] for i in range(n)]
         self._t_diag = [float(t[i, i]) for i in range(n)]
         self._h = h
-        self._last_x: np.ndarray | None = None  # last relaxed optimum: warm start of box_qp
+        self._relax = BoxQP(h)  # remembers the last active set: the usual warm start
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
         n, h, g = self.n, self._h, problem.linear
-        # Consecutive problems differ little, so the last relaxed optimum usually has the right
-        # active set already (one linear solve). Any x in the box keeps the search exact.
-        x_arr = box_qp(h, g, self._last_x if self._last_x is not None else warm_start)
-        self._last_x = x_arr
+        # Consecutive problems differ little, so the last active set is usually right already.
+        # Any x in the box keeps the search exact.
+        x_arr = self._relax.solve(g, warm_start)
         grad_arr = h @ x_arr + g
         f_x = float(0.5 * x_arr @ h @ x_arr + g @ x_arr)
         u0, f0 = best_of(problem, warm_candidates(problem, warm_start, x_arr))

@@ -268,6 +268,30 @@ def test_bridge_configure_fails_when_the_bus_cannot_open() -> None:
     assert d.level == 2 and "can9" in d.message
 
 
+def test_bridge_configure_turns_an_exception_into_a_failure(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import lettuce_harvester.can.bridge as bridge_module
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise ImportError("No module named 'cantools'")
+
+    monkeypatch.setattr(bridge_module, "CanBridge", broken)
+    cfg = ParamTable(cores.bridge_groups(), cores.bridge_config_from_flat,
+                     {"bus.interface": "virtual",
+                      "bus.channel": f"bridge-{uuid.uuid4().hex}"}).config
+    core = cores.BridgeCore(cfg)
+    assert not core.configure(0.0)  # no exception escapes (rclpy would swallow it)
+    assert core.last_error.startswith("configure failed: ImportError(")
+    assert "cantools" in core.last_error
+    assert core.state == "unconfigured" and core.bridge is None
+    assert "cantools" in core.diagnostics("can_bridge").message
+    monkeypatch.undo()
+    try:
+        assert core.configure(0.0) and core.last_error == ""
+    finally:
+        core.cleanup(0.1)
+
+
 # --------------------------------------------------------------------------- camera core
 
 
@@ -399,3 +423,32 @@ def test_sim_core_refuses_a_missing_field_file(tmp_path: Path) -> None:
         cores.sim_config_from_flat({"sim.field_file": str(tmp_path / "none.yaml")})
     cfg = cores.sim_config_from_flat({})
     assert dataclasses.replace(cfg.sim, field_file="").scenario == "paper"
+
+
+def test_sim_core_catches_up_and_records_the_states_passed_over() -> None:
+    cfg = cores.sim_config_from_flat({})
+    core = cores.SimCore(paper(), cfg)
+    try:
+        core.observe()
+        assert core.advance_to(1, 50) == 1 and core.caught_up_steps == 0
+        core.observe()
+        assert core.advance_to(30, 50) == 29 and core.steps == 30
+        assert core.caught_up_steps == 28
+        assert len(core.tips) == 30  # steps 0..29 observed; the caller observes step 30
+        core.observe()
+        assert core.advance_to(200, 50) == 50 and core.steps == 80  # capped
+        assert core.advance_to(80, 50) == 0  # nothing due
+        assert core.t_ns == 80 * core.step_ns
+        assert core.diagnostics("sim_vehicle").values["caught_up_steps"] == str(28 + 49)
+    finally:
+        core.close()
+
+
+def test_read_only_parameters_exist() -> None:
+    from lettuce_harvester.nodes import node_params as npm
+
+    for names, groups in ((npm.CAMERA_READ_ONLY, cores.camera_groups()),
+                          (npm.MPC_READ_ONLY, cores.mpc_groups()),
+                          (npm.BRIDGE_READ_ONLY, cores.bridge_groups())):
+        table = ParamTable(groups, lambda flat: flat)
+        assert names and set(names) <= set(table.specs), names

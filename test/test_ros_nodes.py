@@ -35,7 +35,7 @@ if rclpy is not None:  # ROS imports after the skip above (present wherever rclp
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import Image
-    from std_msgs.msg import Bool, Int8
+    from std_msgs.msg import Bool, Empty, Int8
 
     from lettuce_harvester.nodes.camera_node import CameraNode
     from lettuce_harvester.nodes.can_bridge_node import CanBridgeNode
@@ -155,15 +155,56 @@ class TestNodesDeclareAndRefuse:
             assert spin_until(executor, lambda: node.core.config.controller.mpc.horizon_steps
                               == 8, 5.0)
             assert node.core.config.controller.mpc.switch_penalty == 0.5
-            steps = node.core.controller.stats.steps
+            # no odometry or detections here: every period is a "waiting" one (no
+            # RowController.step), so count those periods
+            n0 = node.core.counters["waiting_periods"]
+            missed0 = node.core.counters["missed_periods"]
             r = node.set_parameters([Parameter("mpc.control_period_s", value=0.02)])[0]
             assert r.successful
-            assert spin_until(executor, lambda: node.core.controller.stats.steps > steps + 20,
+            assert spin_until(executor, lambda: node.core.counters["waiting_periods"] > n0 + 20,
                               5.0)
-            assert node.core.counters["missed_periods"] < 5
+            assert node._timer.timer_period_ns == 20_000_000
+            assert node.core.counters["missed_periods"] - missed0 < 5
         finally:
             executor.shutdown()
             node.destroy_node()
+
+    def test_start_up_only_parameters_are_read_only(self, ctx: Context) -> None:
+        sim = self._make(ctx, "sim")
+        try:
+            # declaring still applies launch / params-file values of read-only parameters
+            assert sim.get_parameter("sim.actuators").value == "virtual"
+            assert sim.describe_parameter("node.step_s").read_only
+            for name, value in (("node.step_s", 0.02), ("sim.camera", "rendered")):
+                r = sim.set_parameters([Parameter(name, value=value)])[0]
+                assert not r.successful and "read-only" in r.reason, r.reason
+            assert sim.get_parameter("node.step_s").value == 0.04
+        finally:
+            sim.close()
+            sim.destroy_node()
+        for node in (CameraNode(context=ctx), MpcControllerNode(context=ctx)):
+            try:
+                r = node.set_parameters([Parameter("node.log_throttle_s", value=1.0)])[0]
+                assert not r.successful and "read-only" in r.reason, r.reason
+            finally:
+                node.destroy_node()
+
+    def test_period_changes_re_create_the_timers(self, ctx: Context) -> None:
+        camera = CameraNode(context=ctx)
+        bridge = self._make(ctx, "bridge")
+        try:
+            r = camera.set_parameters([Parameter("node.diagnostics_period_s", value=0.5)])[0]
+            assert r.successful and camera._diag_timer.timer_period_ns == 500_000_000
+            r = bridge.set_parameters([Parameter("node.tick_period_s", value=0.02),
+                                       Parameter("node.diagnostics_period_s", value=2.0)])
+            assert all(x.successful for x in r)
+            assert bridge._tick_timer.timer_period_ns == 20_000_000
+            assert bridge._diag_timer.timer_period_ns == 2_000_000_000
+            r = bridge.set_parameters([Parameter("node.autostart", value=False)])[0]
+            assert not r.successful and "read-only" in r.reason, r.reason
+        finally:
+            camera.destroy_node()
+            bridge.destroy_node()
 
     def test_bad_params_file_value_stops_the_node(self, ctx: Context) -> None:
         from rclpy.exceptions import InvalidParameterValueException
@@ -217,7 +258,8 @@ class TestSingleNodes:
             odom_pub.publish(bad)
             assert spin_until(executor, lambda: node.core.rejected.get("odom_nonfinite", 0) >= 1,
                               5.0)
-            steps = node.core.controller.stats.steps + node.core.counters["waiting_periods"]
+            steps = (node.core.controller.stats.steps + node.core.counters["waiting_periods"]
+                     + node.core.counters["stale_detections_periods"])
             assert spin_until(executor, lambda: node.core.controller.stats.steps
                               + node.core.counters["waiting_periods"]
                               + node.core.counters["stale_detections_periods"] > steps + 5, 5.0)
@@ -277,6 +319,7 @@ class TestSingleNodes:
         probe = Probe(ctx, "bridge_probe")
         cmd_pub = probe.node.create_publisher(Int8, "track_command", COMMAND_QOS)
         estop_pub = probe.node.create_publisher(Bool, "e_stop", COMMAND_QOS)
+        reset_pub = probe.node.create_publisher(Empty, "e_stop/reset", COMMAND_QOS)
         executor = SingleThreadedExecutor(context=ctx)
         for n in (node, probe.node):
             executor.add_node(n)
@@ -296,14 +339,26 @@ class TestSingleNodes:
             assert spin_until(executor, lambda: any(
                 getattr(f, "command", None) is TrackCommand.LEFT for f in drain()), 10.0)
             estop_pub.publish(F.new("std_msgs/msg/Bool", data=True))
-            seen.clear()
             assert spin_until(executor, lambda: node.core.bridge.estop.latched, 5.0)
-            seen.clear()
-            spin_until(executor, lambda: len(drain()) >= 5, 5.0)
+            drain()
+            seen.clear()  # from here on the e-stop is latched: STOP only, LEFT still arriving
+            assert spin_until(executor, lambda: len(drain()) >= 5, 5.0)
             assert all(f.command is TrackCommand.STOP for f in seen)
+            estop_pub.publish(F.new("std_msgs/msg/Bool", data=False))
+            assert spin_until(executor, lambda: not node.core.bridge.estop.input_active, 5.0)
+            assert node.core.bridge.estop.latched  # releasing the input does not unlatch
+            reset_pub.publish(F.new("std_msgs/msg/Empty"))
+            assert spin_until(executor, lambda: not node.core.bridge.estop.latched, 5.0)
+            seen.clear()
+            assert spin_until(executor, lambda: any(
+                f.command is TrackCommand.LEFT for f in drain()), 10.0)  # driving resumed
             probe.node.destroy_timer(timer)
+            drain()
+            seen.clear()
             assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
-            assert drain()[-1].command is TrackCommand.STOP
+            assert drain() and seen[0].command is TrackCommand.STOP
+            spin_until(executor, lambda: False, 0.3)  # inactive: no LEFT comes back
+            assert all(f.command is TrackCommand.STOP for f in drain())
             assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
             assert node.core.bridge is None
         finally:
@@ -321,6 +376,56 @@ class TestSingleNodes:
             assert "nocan7" in node.core.last_error
         finally:
             node.destroy_node()
+
+
+    def test_bridge_configure_exception_fails_with_the_reason(
+            self, ctx: Context, monkeypatch: pytest.MonkeyPatch) -> None:
+        import lettuce_harvester.can.bridge as bridge_module
+        from lettuce_harvester.nodes.can_bridge_node import _autostart
+
+        def broken(*args: Any, **kwargs: Any) -> Any:
+            raise ImportError("No module named 'cantools'")
+
+        monkeypatch.setattr(bridge_module, "CanBridge", broken)
+        node = CanBridgeNode(context=ctx, parameter_overrides=params(
+            bus__interface="virtual", bus__channel=f"t-{uuid.uuid4().hex}"))
+        try:
+            _autostart(node)  # configure fails: logged, stays unconfigured, no activate
+            assert node.core.state == "unconfigured" and node.core.bridge is None
+            assert node.core.last_error.startswith("configure failed"), node.core.last_error
+            assert "cantools" in node.core.last_error
+            assert node.trigger_configure() == TransitionCallbackReturn.FAILURE  # not ERROR
+            monkeypatch.undo()
+            assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert node.core.last_error == ""
+        finally:
+            node.stop_on_exit()
+            node.destroy_node()
+
+    def test_sim_vehicle_keeps_up_with_the_wall_clock(self, ctx: Context) -> None:
+        sim = SimVehicleNode(context=ctx, parameter_overrides=params(
+            sim__camera="ideal", sim__actuators="direct"))
+        probe = Probe(ctx, "sim_probe")
+        odom = probe.listen(Odometry, "odom", SENSOR_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (sim, probe.node):
+            executor.add_node(n)
+
+        def lag_s() -> float:  # how far the newest odometry stamp is behind the wall clock
+            now = probe.node.get_clock().now().nanoseconds * 1e-9
+            return now - cv.stamp_to_s(odom[-1].header.stamp) if odom else float("inf")
+
+        try:
+            assert spin_until(executor, lambda: sim.core.steps >= 3, 10.0)
+            time.sleep(0.6)  # nothing spins: rcl skips the timer periods missed meanwhile
+            assert spin_until(executor, lambda: sim.core.caught_up_steps >= 10, 5.0)
+            assert spin_until(executor, lambda: lag_s() < 0.2, 5.0), lag_s()
+            assert time.monotonic() - sim._t0_mono - sim.core.t_s < 0.2
+        finally:
+            executor.shutdown()
+            sim.close()
+            sim.destroy_node()
+            probe.node.destroy_node()
 
 
 # ============================================================================ closed loop

@@ -16,7 +16,9 @@ Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interfa
 
 Images of another size than the calibrated one are processed with intrinsics scaled to it.
 Tracking over frames happens in mpc_controller (it has the odometry to move the heads into the
-field frame). ``node.log_throttle_s`` is read at start-up.
+field frame). Parameter changes apply from the next frame; a new
+``node.diagnostics_period_s`` re-creates the diagnostics timer at once; ``node.log_throttle_s``
+is read-only (start-up only).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from .cores import (
     camera_groups,
     debug_overlay,
 )
-from .node_params import ParamTable
+from .node_params import CAMERA_READ_ONLY, ParamTable
 from .ros_common import DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
 from .ros_params import NodeParameters
 
@@ -51,7 +53,7 @@ class CameraNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         self.factory = RclpyFactory()
         self.params = NodeParameters(self, ParamTable(camera_groups(), camera_config_from_flat),
-                                     self._apply)
+                                     self._apply, read_only=CAMERA_READ_ONLY)
         config = self.params.declare()
         self.core = CameraCore(config)
         self._throttle_s = config.node.log_throttle_s
@@ -60,14 +62,19 @@ class CameraNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
         self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
         self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
-        self._diag_timer = self.create_timer(config.node.diagnostics_period_s,
-                                             self._on_diagnostics)
+        self._diag_period_s = config.node.diagnostics_period_s
+        self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
         w, h = config.camera.size
         self.get_logger().info(f"detecting lettuce heads in {w}x{h} frames")
 
     def _apply(self, config: CameraNodeConfig) -> None:
-        """Post-set: the next frame uses the new parameters."""
+        """Post-set: the next frame uses the new parameters; a new diagnostics period
+        re-creates its timer."""
         self.core.set_config(config)
+        if config.node.diagnostics_period_s != self._diag_period_s:
+            self.destroy_timer(self._diag_timer)
+            self._diag_period_s = config.node.diagnostics_period_s
+            self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
 
     def _on_info(self, msg: CameraInfo) -> None:
         if not self.core.config.node.use_camera_info:

@@ -4,8 +4,10 @@ Life cycle (``rclpy.lifecycle.LifecycleNode``; ``node.autostart`` = true configu
 activates it at start-up, so no lifecycle manager is needed):
 
 * configure: build ``CanBridge`` from ``bus.*`` / ``bridge.*`` and open the bus (the first
-  frame is STOP, mode NO_COMMAND); a bus that cannot be opened -> FAILURE (stays
-  unconfigured, the reason in the log and diagnostics);
+  frame is STOP, mode NO_COMMAND); a bus that cannot be opened, or any error while building
+  the bridge (cantools missing, DBC unreadable, bad parameters) -> FAILURE (stays
+  unconfigured, the reason logged as an error and in diagnostics; rclpy itself would turn an
+  exception into a silent ERROR);
 * activate: ``track_command`` and the e-stop are forwarded, the timer ticks the bridge
   (receive TRACK_STATUS, watchdog, cyclic TRACK_CMD every ``bridge.period_s``);
 * deactivate: STOP goes on the bus at once, then forwarding and ticking stop (the ECU's own
@@ -19,7 +21,9 @@ Topics: subscribes ``track_command`` (std_msgs/Int8, reliable depth 10), ``e_sto
 next fresh command); publishes ``tracks/state`` (std_msgs/Int8: the TrackCommand the ECU
 reports its relays are in, -1 while the status is stale) every ``node.state_period_s`` while
 active, and ``diagnostics`` (CAN counters, watchdog state, lifecycle state).
-``bus.*`` / ``bridge.*`` changes are validated at once and take effect at the next configure.
+``bus.*`` / ``bridge.*`` changes are validated at once and take effect at the next configure;
+``node.state_period_s`` applies at once, a new ``node.tick_period_s`` /
+``node.diagnostics_period_s`` re-creates its timer at once; ``node.autostart`` is read-only.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from std_msgs.msg import Bool, Empty, Int8
 
 from . import conversions as cv
 from .cores import BridgeCore, BridgeNodeConfig, bridge_config_from_flat, bridge_groups
-from .node_params import ParamTable
+from .node_params import BRIDGE_READ_ONLY, ParamTable
 from .ros_common import COMMAND_QOS, DEFAULT_QOS, RclpyFactory, now_s, run
 from .ros_params import NodeParameters
 
@@ -46,7 +50,7 @@ class CanBridgeNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_kwargs)
         self.factory = RclpyFactory()
         self.params = NodeParameters(self, ParamTable(bridge_groups(), bridge_config_from_flat),
-                                     self._apply)
+                                     self._apply, read_only=BRIDGE_READ_ONLY)
         config = self.params.declare()
         self.core = BridgeCore(config, bus_factory)
         self.state_pub = self.create_publisher(Int8, "tracks/state", COMMAND_QOS)
@@ -54,17 +58,29 @@ class CanBridgeNode(LifecycleNode):
         self.create_subscription(Int8, "track_command", self._on_command, COMMAND_QOS)
         self.create_subscription(Bool, "e_stop", self._on_e_stop, COMMAND_QOS)
         self.create_subscription(Empty, "e_stop/reset", self._on_e_stop_reset, COMMAND_QOS)
-        self._tick_timer = self.create_timer(config.node.tick_period_s, self._on_tick)
+        self._tick_period_s = config.node.tick_period_s
+        self._tick_timer = self.create_timer(self._tick_period_s, self._on_tick)
         self._last_state_s: float | None = None
-        self._diag_timer = self.create_timer(config.node.diagnostics_period_s,
-                                             self._on_diagnostics)
+        self._diag_period_s = config.node.diagnostics_period_s
+        self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
 
     def _apply(self, config: BridgeNodeConfig) -> None:
-        """Post-set: stored; the bridge is rebuilt with it at the next configure."""
+        """Post-set: stored (the bridge is rebuilt with ``bus.*`` / ``bridge.*`` at the next
+        configure); a new tick or diagnostics period re-creates that timer."""
         self.core.set_config(config)
+        if config.node.tick_period_s != self._tick_period_s:
+            self.destroy_timer(self._tick_timer)
+            self._tick_period_s = config.node.tick_period_s
+            self._tick_timer = self.create_timer(self._tick_period_s, self._on_tick)
+        if config.node.diagnostics_period_s != self._diag_period_s:
+            self.destroy_timer(self._diag_timer)
+            self._diag_period_s = config.node.diagnostics_period_s
+            self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
 
     # -- life cycle ------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # BridgeCore.configure turns any exception into False with the reason in last_error:
+        # an exception escaping here would be swallowed by rclpy (ERROR, nothing logged).
         if not self.core.configure(now_s(self)):
             self.get_logger().error(self.core.last_error)
             return TransitionCallbackReturn.FAILURE
@@ -146,12 +162,27 @@ class CanBridgeNode(LifecycleNode):
         self.diag_pub.publish(cv.diagnostic_array(self.factory, now_s(self), [status]))
 
 
+def _label(ret: Any) -> str:
+    """A TransitionCallbackReturn as rclpy names it (success / failure / error)."""
+    try:
+        return str(ret.to_label())
+    except Exception:
+        return repr(ret)
+
+
 def _autostart(node: CanBridgeNode) -> None:
     if not node.core.config.node.autostart:
         node.get_logger().info("unconfigured: waiting for lifecycle transitions")
         return
-    if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
-        node.trigger_activate()
+    ret = node.trigger_configure()
+    if ret != TransitionCallbackReturn.SUCCESS:
+        node.get_logger().error(f"autostart: configure returned {_label(ret)}; staying "
+                                f"unconfigured ({node.core.last_error or 'no reason given'})")
+        return
+    ret = node.trigger_activate()
+    if ret != TransitionCallbackReturn.SUCCESS:
+        node.get_logger().error(f"autostart: activate returned {_label(ret)}; staying "
+                                "inactive")
 
 
 def main(args: list[str] | None = None) -> None:

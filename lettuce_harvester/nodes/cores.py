@@ -475,10 +475,24 @@ class BridgeCore:
         self.config = config
 
     def configure(self, now_s: float) -> bool:
-        from ..can.bridge import CanBridge
+        """Build the bridge and open the bus; False (reason in ``last_error``) if the bus
+        cannot be opened or building the bridge raises (cantools missing, DBC unreadable,
+        ParamError ...): the exception never reaches rclpy, which would swallow it."""
+        try:
+            from ..can.bridge import CanBridge
 
-        self.bridge = CanBridge(self.config.bridge, bus_factory=self.bus_factory)
-        self.bridge.tick(now_s)
+            self.bridge = CanBridge(self.config.bridge, bus_factory=self.bus_factory)
+            self.bridge.tick(now_s)
+        except Exception as exc:
+            broken, self.bridge = self.bridge, None
+            if broken is not None:
+                try:
+                    broken.shutdown(now_s)
+                except Exception:
+                    pass
+            self.state = "unconfigured"
+            self.last_error = f"configure failed: {exc!r}"
+            return False
         if not self.bridge.bus.up:
             self.last_error = (f"cannot open CAN bus {self.config.bridge.bus.interface}:"
                                f"{self.config.bridge.bus.channel}: "
@@ -649,6 +663,7 @@ class SimCore:
         self.y_end = float(fld.lettuce[:, 1].max()) + cfg.end_margin_m
         self.done = False
         self.commands_received = 0
+        self.caught_up_steps = 0
         if cfg.actuators == "virtual":
             from ..can.config import BusParams, EcuConfig
             from ..can.ecu_emulator import EcuEmulator
@@ -722,6 +737,22 @@ class SimCore:
         self.t_ns = t1_ns
         self.steps += 1
 
+    def advance_to(self, steps: int, max_steps: int) -> int:
+        """Advance until ``self.steps == steps``, at most ``max_steps`` steps; the number taken.
+
+        For a real-time caller that fell behind: the states passed over are observed without
+        the camera (tips and commands recorded, nothing rendered); the caller observes (and
+        publishes) the state reached. Steps beyond the first count in ``caught_up_steps``.
+        """
+        n = 0
+        while self.steps < steps and n < max(1, max_steps):
+            if n:
+                self.observe(False)
+            self.advance()
+            n += 1
+        self.caught_up_steps += max(0, n - 1)
+        return n
+
     def metrics(self) -> dict[str, Any]:
         """d_lc per head and the other run metrics (``tools.metrics.run_metrics``)."""
         tips = np.asarray(self.tips, dtype=float).reshape(-1, 2)
@@ -734,6 +765,7 @@ class SimCore:
                                   "x_m": pose.x, "y_m": pose.y, "theta_rad": pose.theta,
                                   "tip_y_m": self.tip[1], "row_end_y_m": self.y_end,
                                   "commands_received": self.commands_received,
+                                  "caught_up_steps": self.caught_up_steps,
                                   "actuators": self.config.sim.actuators,
                                   "camera": self.config.sim.camera}
         if isinstance(self.actuators, EcuActuators):

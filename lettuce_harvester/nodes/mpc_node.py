@@ -14,7 +14,8 @@ The work is ``cores.MpcCore`` (``RowController`` plus the stale-input rules: STO
 stale odometry or detections, never a held turn). A malformed message (wrong frame, NaN pose,
 non-unit quaternion, future stamp) is counted per reason, logged throttled, and dropped.
 Parameter changes are validated on set and swapped in at the start of the next period; a new
-``mpc.control_period_s`` re-creates the timer. ``node.log_throttle_s`` is read at start-up.
+``mpc.control_period_s`` re-creates the timer. ``node.log_throttle_s`` is read-only
+(start-up only: rclpy's logger refuses a changed throttle at a call site it has seen).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from std_msgs.msg import Int8
 
 from . import conversions as cv
 from .cores import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
-from .node_params import ParamTable
+from .node_params import MPC_READ_ONLY, ParamTable
 from .ros_common import COMMAND_QOS, DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
 from .ros_params import NodeParameters
 
@@ -44,7 +45,7 @@ class MpcControllerNode(Node):
         self.factory = RclpyFactory()
         self._pending: MpcNodeConfig | None = None
         self.params = NodeParameters(self, ParamTable(mpc_groups(), mpc_config_from_flat),
-                                     self._stage)
+                                     self._stage, read_only=MPC_READ_ONLY)
         config = self.params.declare()
         self.core = MpcCore(config)
         self._throttle_s = config.node.log_throttle_s

@@ -21,6 +21,14 @@ C = TypeVar("C")
 NODES_FILE = "nodes.yaml"
 """The params file (in config/) holding the ``node.*`` groups of all four nodes."""
 
+CAMERA_READ_ONLY = ("node.log_throttle_s",)
+MPC_READ_ONLY = ("node.log_throttle_s",)
+BRIDGE_READ_ONLY = ("node.autostart",)
+"""Parameters each node reads only at start-up, declared read-only (a later set is refused;
+params files and launch still set them). sim_vehicle builds its world once: all of its
+parameters are read-only. ``node.log_throttle_s`` cannot change at run time because rclpy's
+logger refuses a different ``throttle_duration_sec`` at a call site it has seen."""
+
 
 @dataclass(frozen=True)
 class CameraNodeParams:

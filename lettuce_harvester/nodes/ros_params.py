@@ -5,9 +5,13 @@ Imported only by the node modules (it imports rclpy and rcl_interfaces). For eve
 
 * ``declare_parameter(name, default, ParameterDescriptor(description=..., additional_
   constraints=..., floating_point_range=[FloatingPointRange(from_value, to_value, step=0.0)]
-  or integer_range=[IntegerRange(from_value, to_value, step=1)]))``; values from
-  ``--params-file`` / launch override the defaults; the declared set is then validated as a
-  whole (cross-field checks too) and a bad file stops the node with the reason;
+  or integer_range=[IntegerRange(from_value, to_value, step=1)], read_only=...))``; values
+  from ``--params-file`` / launch override the defaults; the declared set is then validated as
+  a whole (cross-field checks too) and a bad file stops the node with the reason;
+* ``read_only``: parameters the node reads only at start-up. rclpy's ``_apply_descriptors``
+  refuses a later set with "Trying to set a read-only parameter: <name>." before any on-set
+  callback, while declaring (which passes the new descriptor, so no read-only check) still
+  takes the params-file / launch value;
 * ``add_on_set_parameters_callback``: validates the change with ``ParamSpec.validate`` and the
   component's checks; refuses with ``SetParametersResult(successful=False, reason=...)`` whose
   reason names the parameter, value and range (rclpy's own range check runs first for scalar
@@ -27,7 +31,7 @@ then the on-set callbacks), ``add_on_set_parameters_callback``,
 from __future__ import annotations
 
 import array
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import Any, Generic, TypeVar
 
 from rcl_interfaces.msg import (
@@ -54,11 +58,13 @@ def python_value(value: Any) -> Any:
     return value
 
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ParameterDescriptor of one schema parameter (description, constraints, range)."""
+def descriptor(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
+    """The ParameterDescriptor of one schema parameter (description, constraints, range;
+    ``read_only`` for a parameter read only at start-up)."""
     info = descriptor_info(spec)
     d = ParameterDescriptor(description=info["description"],
-                            additional_constraints=info["additional_constraints"])
+                            additional_constraints=info["additional_constraints"],
+                            read_only=bool(read_only))
     rng = info["range"]
     if rng is not None:
         kind, lo, hi = rng
@@ -81,13 +87,24 @@ def ros_default(spec: ParamSpec) -> Any:
 
 
 class NodeParameters(Generic[C]):
-    """The node's parameters, declared and guarded; ``apply(config)`` receives each change."""
+    """The node's parameters, declared and guarded; ``apply(config)`` receives each change.
 
-    def __init__(self, node: Node, table: ParamTable[C], apply: Callable[[C], None]) -> None:
+    ``read_only``: the names declared read-only (``True``: all of the table's).
+    """
+
+    def __init__(self, node: Node, table: ParamTable[C], apply: Callable[[C], None],
+                 read_only: Collection[str] | bool = ()) -> None:
         self.node = node
         self.table = table
         self.apply = apply
         self.refused = 0
+        if read_only is True:
+            self.read_only: frozenset[str] = frozenset(table.specs)
+        else:
+            self.read_only = frozenset(read_only or ())
+        unknown = self.read_only - set(table.specs)
+        if unknown:
+            raise ValueError(f"read-only parameters not in the table: {sorted(unknown)}")
 
     def declare(self) -> C:
         """Declare everything, validate the resulting set, register the callbacks.
@@ -95,7 +112,8 @@ class NodeParameters(Generic[C]):
         Raises ParamError (naming key and range) when the params file holds a bad value.
         """
         for spec in self.table.specs.values():
-            self.node.declare_parameter(spec.name, ros_default(spec), descriptor(spec))
+            self.node.declare_parameter(spec.name, ros_default(spec),
+                                        descriptor(spec, spec.name in self.read_only))
         values = {name: python_value(self.node.get_parameter(name).value)
                   for name in self.table.specs}
         ok, reason, _ = self.table.check(values)

@@ -18,7 +18,14 @@
   the first, ``node.lockstep_timeout_s`` at most) for deterministic faster-than-real-time runs.
   Without /clock the stamps follow the node's clock and the factor is 1.
 
-The stepping timer runs on a steady clock, so it is independent of /clock. When the tip
+The stepping timer runs on a steady clock, so it is independent of /clock. Without /clock
+(real-time mode, no lockstep) the simulation is tied to the wall clock: rcl timers skip the
+periods they miss, so each tick advances as many steps as are due since start-up (at most
+``MAX_CATCH_UP_STEPS`` per tick; the states passed over are simulated but not published) and
+then publishes the latest state, so once caught up the stamps are at most a step behind the
+wall clock (never ahead) and mpc_controller does not see stale odometry. Every parameter is
+read-only: the world is built once at start-up (params files and launch still set them).
+When the tip
 passes the last head plus ``sim.end_margin_m`` the run is logged (d_lc per head) and the
 vehicle keeps obeying its actuators (the controller stops at the end of the row).
 """
@@ -55,6 +62,9 @@ from .ros_params import NodeParameters
 
 NODE_NAME = "sim_vehicle"
 
+MAX_CATCH_UP_STEPS = 50
+"""Most simulation steps one real-time tick advances when the node fell behind."""
+
 
 class SimVehicleNode(Node):
     """The simulator as a ROS 2 node; ``bus_factory`` (tests) replaces ``can.Bus``."""
@@ -63,13 +73,15 @@ class SimVehicleNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         self.factory = RclpyFactory()
         self.params = NodeParameters(self, ParamTable(sim_groups(), sim_config_from_flat),
-                                     self._apply)
+                                     self._apply, read_only=True)
         config = self.params.declare()
         self.config = config
         self.field = load_field_for(config)
         self.core = SimCore(self.field, config, bus_factory)
         node = config.node
         self._t0_ns = 0 if node.publish_clock else self.get_clock().now().nanoseconds
+        self._t0_mono = time.monotonic()  # the wall instant of the stamp _t0_ns
+        self._realtime = not node.publish_clock and not node.lockstep
         self.odom_pub = self.create_publisher(Odometry, "odom", DEFAULT_QOS)
         self.image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
         self.det_pub = self.create_publisher(PoseArray, "lettuce/detections", SENSOR_QOS)
@@ -103,7 +115,7 @@ class SimVehicleNode(Node):
                if config.sim.actuators == "virtual" else ""))
 
     def _apply(self, config: SimNodeConfig) -> None:
-        """Post-set: the world is built once; changes apply when the node is restarted."""
+        """Post-set: never called, every parameter is read-only (the world is built once)."""
         self.get_logger().info("simulator parameters changed: restart sim_vehicle to apply")
 
     # -- inputs ----------------------------------------------------------------------------
@@ -129,17 +141,36 @@ class SimVehicleNode(Node):
             return False
         return now - self._waiting_since < self.config.node.lockstep_timeout_s
 
+    def _due_steps(self) -> int:
+        """Real time: the steps due since start-up (stamp t0 + steps * step_s <= wall)."""
+        return int((time.monotonic() - self._t0_mono) / self.config.node.step_s)
+
     def _on_timer(self) -> None:
         if self._lockstep_hold():
             return
-        if not self._first:
-            self.core.advance()
-        self._first = False
+        node = self.config.node
+        before = self.core.steps
+        if self._first:
+            self._first = False
+            with_camera = True
+        else:
+            target = before + 1
+            if self._realtime:
+                target = self._due_steps()
+                if target <= before:  # early tick: nothing new to publish yet
+                    return
+            self.core.advance_to(target, MAX_CATCH_UP_STEPS)
+            if self.core.steps < target:
+                self.get_logger().warning(
+                    f"simulation {target - self.core.steps} steps behind the wall clock "
+                    f"(at most {MAX_CATCH_UP_STEPS} per tick); catching up",
+                    throttle_duration_sec=5.0)
+            # a camera frame if a camera step was reached or passed over since the last tick
+            n = node.camera_every_n_steps
+            with_camera = self.core.steps // n != before // n
         self._commands_at_step = self._commands_seen
         self._ready_since = None
         self._waiting_since = time.monotonic()
-        node = self.config.node
-        with_camera = self.core.steps % node.camera_every_n_steps == 0
         obs = self.core.observe(with_camera)
         t_ns = self._t0_ns + obs.t_ns
         stamp = cv.ns_to_stamp(self.factory, t_ns)

@@ -72,13 +72,12 @@ def vehicle_to_field(points_vehicle: np.ndarray, pose: Pose) -> np.ndarray:
     """Vehicle-frame points (n, 2) -> field frame. Right axis (cos, sin), forward (-sin, cos)."""
     p = np.asarray(points_vehicle, dtype=float).reshape(-1, 2)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
-    return np.column_stack((pose.x + c * p[:, 0] - s * p[:, 1],
-                            pose.y + s * p[:, 0] + c * p[:, 1]))
+    # [x y] @ [[c, s], [-s, c]] rotates each row; then translate
+    return p @ np.array([[c, s], [-s, c]]) + (pose.x, pose.y)
 
 
 def field_to_vehicle(points_field: np.ndarray, pose: Pose) -> np.ndarray:
     """Field-frame points (n, 2) -> vehicle frame (inverse of ``vehicle_to_field``)."""
     p = np.asarray(points_field, dtype=float).reshape(-1, 2)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
-    dx, dy = p[:, 0] - pose.x, p[:, 1] - pose.y
-    return np.column_stack((c * dx + s * dy, -s * dx + c * dy))
+    return (p - (pose.x, pose.y)) @ np.array([[c, -s], [s, c]])

@@ -72,7 +72,8 @@ class SphereDecoder:
 
         # Work in f - f(x); accept only strict improvements beyond rounding noise.
         best = [f0 - f_x - 1e-9 * (1.0 + abs(f0))]
-        best_u = [list(u0)]
+        u_init = list(u0)
+        best_u = [u_init]
         u = [0.0] * n
         d = [0.0] * n  # u - x for decided inputs
         nodes = [0]
@@ -109,6 +110,8 @@ class SphereDecoder:
                     return
 
         search(0, 0.0, float(problem.u_prev))
-        u_best = np.asarray(best_u[0], dtype=float)
-        return SolveResult(u_best.astype(np.int8), problem.objective(u_best), nodes[0],
+        improved = best_u[0] is not u_init
+        # The search tracks the objective exactly (relative to f(x)); no re-evaluation needed.
+        objective = f_x + best[0] if improved else f0
+        return SolveResult(np.asarray(best_u[0], dtype=np.int8), objective, nodes[0],
                            optimal=not stopped[0], budget_exceeded=stopped[0])

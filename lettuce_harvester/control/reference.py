@@ -41,34 +41,39 @@ def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.nda
     """
     x_h, y_h = tip_xy
     n = horizon_steps
-    z3h = y_h + dz3_m * np.arange(n + 1)  # eq. 23
-    y_end = z3h[-1]
-    heads = np.asarray(heads_xy, dtype=float).reshape(-1, 2)
-    heads = heads[(heads[:, 1] > y_h + 1e-9) & (heads[:, 1] < y_end)]
-    heads = heads[np.argsort(heads[:, 1], kind="stable")]
-    if len(heads):
+    y_end = y_h + dz3_m * n
+    # Plain Python: N ~ 13 samples and a few knots are cheaper without numpy's per-call cost.
+    heads = sorted((float(y), float(x)) for x, y in np.asarray(heads_xy, dtype=float).reshape(
+        -1, 2) if y_h + 1e-9 < y < y_end)
+    if heads:
         # Knots: tip, heads, final point with the last head's x (eqs. 24-25).
-        kx = np.concatenate(([x_h], heads[:, 0], [heads[-1, 0]]))
-        ky = np.concatenate(([y_h], heads[:, 1], [y_end]))
+        ky = [y_h] + [y for y, _ in heads] + [y_end]
+        kx = [x_h] + [x for _, x in heads] + [heads[-1][1]]
     else:
-        kx = np.array([x_h, x_h + fallback_slope * (y_end - y_h)])
-        ky = np.array([y_h, y_end])
-    slopes = np.diff(kx) / np.maximum(np.diff(ky), 1e-9)  # dx/dy per interval
-    z1h = np.interp(z3h, ky, kx)  # eq. 25
-    # interval index of each sample: sample k lies in (ky[j], ky[j+1]]
-    seg = np.clip(np.searchsorted(ky, z3h, side="left") - 1, 0, len(slopes) - 1)
-    z2 = -slopes[seg]
-    # First sample of each interval keeps the previous interval's angle; for the first
-    # interval the "previous" is the vehicle's own heading now.
-    first = np.concatenate(([True], seg[1:] != seg[:-1]))
-    prev = np.where(seg > 0, -slopes[np.maximum(seg - 1, 0)], z2_now)
-    z2 = np.where(first, prev, z2)
-    z2[0] = z2_now
-    ang = np.arctan(z2)
+        ky = [y_h, y_end]
+        kx = [x_h, x_h + fallback_slope * (y_end - y_h)]
+    m = len(ky) - 1
+    slopes = [(kx[j + 1] - kx[j]) / max(ky[j + 1] - ky[j], 1e-9) for j in range(m)]  # dx/dy
     tip = np.empty((n + 1, 2))
-    tip[:, 0], tip[:, 1] = z1h, z3h
+    z2 = np.empty(n + 1)
+    seg, prev_seg = 0, -1
+    for k in range(n + 1):
+        z = y_h + dz3_m * k  # eq. 23
+        while seg + 1 < m and ky[seg + 1] < z:  # sample k lies in (ky[seg], ky[seg + 1]]
+            seg += 1
+        tip[k, 0] = kx[seg] + slopes[seg] * (z - ky[seg])  # eq. 25
+        tip[k, 1] = z
+        if k == 0:
+            z2[k] = z2_now
+        elif seg != prev_seg:
+            # First sample of an interval keeps the previous interval's angle; for the first
+            # interval the "previous" is the vehicle's own heading now.
+            z2[k] = -slopes[seg - 1] if seg > 0 else z2_now
+        else:
+            z2[k] = -slopes[seg]
+        prev_seg = seg
+    cos_a = 1.0 / np.sqrt(1.0 + z2 * z2)  # cos(arctan z2); sin = z2 * cos
     centre = np.empty((n + 1, 2))
-    centre[:, 0] = z1h + harvest_offset_m * np.sin(ang)  # eq. 26
-    centre[:, 1] = z3h - harvest_offset_m * np.cos(ang)  # eq. 28
+    centre[:, 0] = tip[:, 0] + harvest_offset_m * z2 * cos_a  # eq. 26
+    centre[:, 1] = tip[:, 1] - harvest_offset_m * cos_a  # eq. 28
     return Reference(tip=tip, z2=z2, centre=centre)
-

@@ -17,39 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))  # solver_instances
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lettuce_harvester.control.config import ControllerConfig, make_controller
-from lettuce_harvester.control.cost import DiscreteProblem
-from lettuce_harvester.control.solvers import (
-    EnumerationSolver,
-    NeighbourhoodSolver,
-    SolveResult,
-    SphereDecoder,
-)
-from lettuce_harvester.sim.closed_loop import run_closed_loop
-from lettuce_harvester.sim.scenarios import scenario
+from solver_instances import closed_loop_problems, random_problems
 
-
-class _Recorder:
-    def __init__(self, inner: SphereDecoder) -> None:
-        self.inner, self.problems = inner, []
-
-    def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
-              time_budget_s: float | None = None) -> SolveResult:
-        self.problems.append((problem, warm_start))
-        return self.inner.solve(problem, warm_start, time_budget_s)
-
-
-def closed_loop_instances(lam: float, every: int) -> list:
-    out = []
-    for row in ("paper", "hard"):
-        ctl = make_controller(ControllerConfig().replace({"mpc.switch_penalty": lam}))
-        rec = _Recorder(ctl._planner.solver)
-        ctl._planner.solver = rec
-        run_closed_loop(scenario(row), ctl)
-        out += rec.problems[::every]
-    return out
+from lettuce_harvester.control.solvers import EnumerationSolver, NeighbourhoodSolver, SphereDecoder
 
 
 def timed(solver, items) -> tuple[np.ndarray, list]:  # noqa: ANN001
@@ -80,7 +53,7 @@ def main() -> int:
     args = ap.parse_args()
     ok = True
     for lam in (0.0, 0.2):
-        items = closed_loop_instances(lam, args.every)
+        items = closed_loop_problems(lam, ("paper", "hard"), args.every)
         h = items[0][0].hessian
         sd, nb, en = SphereDecoder(h), NeighbourhoodSolver(h), EnumerationSolver(h)
         WALL.clear()
@@ -109,11 +82,8 @@ def main() -> int:
               f"mean gap {gap.mean():.4f}, max {gap.max():.4f} (objective units)")
         ok &= exact and ratio >= 20.0
     # Cold random instances: the harder case with no warm start.
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
-    from test_solvers import _random_problems
-
     for lam in (0.0, 0.2):
-        probs = [(p, None) for p in _random_problems(200, lam, seed=42)]
+        probs = [(p, None) for p in random_problems(200, lam, seed=42)]
         t, res = timed(SphereDecoder(probs[0][0].hessian), probs)
         nodes = np.array([r.nodes for r in res])
         print(f"\ncold random instances, lambda = {lam}: sphere {pct(t)}  nodes p50 "

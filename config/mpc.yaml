@@ -25,6 +25,7 @@ mpc_controller:
       max_nodes: 200000          # sphere decoder node budget per solve
       actuator_delay_s: 0.0      # command-to-track latency to predict over, s
       max_blind_distance_m: 1.5  # travel with no head in view before STOP, m
+      max_reference_slope: 1.732 # bound on |tan| of the reference heading (60 deg)
     tracking:
       assoc_radius_m: 0.06
       confirm_hits: 8

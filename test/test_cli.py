@@ -58,6 +58,17 @@ def test_bad_input_exits_2_with_a_clear_message(argv: list[str], words: list[str
         assert w in err
 
 
+def test_field_paths_are_taken_verbatim(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """A path with '#' or one that looks like a number is a path, not YAML."""
+    src = Path(__file__).resolve().parents[1] / "config" / "fields" / "paper.yaml"
+    for name in ("row #2.yaml", "1e3"):
+        f = tmp_path / name
+        f.write_text(src.read_text())
+        assert main(["simulate", "--field", str(f), "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["heads"] == 10
+
+
 def test_listing_commands(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenarios"]) == 0
     assert "hard" in capsys.readouterr().out

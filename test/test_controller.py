@@ -55,12 +55,15 @@ def test_non_finite_or_sideways_pose_stops() -> None:
     assert c.stats.invalid_poses == 2
 
 
-def test_detections_outside_the_window_are_harmless() -> None:
-    """Points far off (behind the tip, beside the window) never steer the vehicle."""
+def test_detections_outside_the_window_are_counted_not_used() -> None:
+    """Only the imaging range l_c x b_c counts: points behind the tip, beside the window or
+    beyond its far edge (a camera with a wider view) never become heads."""
     c = RowController()
-    for k in range(10):
-        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.0, 0.2], [0.9, 1.1]])))
-    assert out.command == TrackCommand.STRAIGHT
+    pts = np.array([[0.0, 0.2], [0.9, 1.1], [0.05, 1.6], [-0.2, 1.0]])
+    for k in range(20):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, pts))
+    assert out.status == "blind" and out.command == TrackCommand.STRAIGHT
+    assert c.tracker.tracks == [] and c.stats.outside_window == 80
 
 
 def test_latency_prediction_uses_the_commands_already_sent() -> None:
@@ -75,11 +78,15 @@ def test_latency_prediction_uses_the_commands_already_sent() -> None:
 
 
 def test_solve_over_budget_is_a_counted_deadline_miss() -> None:
-    c = RowController(MpcParams(max_nodes=100, time_budget_s=0.0005))
-    for k in range(8):
-        c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
-    assert c.stats.solves == 8
-    assert c.stats.deadline_misses >= c.stats.budget_exceeded
+    """A solve that hits its node budget returns the best sequence so far, flagged and counted
+    as a deadline miss."""
+    c = RowController(MpcParams())
+    c._planner.solver.max_nodes = 1
+    for k in range(12):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
+    assert c.stats.solves == 12
+    assert c.stats.budget_exceeded >= 1 and c.stats.deadline_misses >= c.stats.budget_exceeded
+    assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 
 
 def test_on_off_laws_steer_to_the_nearest_head() -> None:

@@ -27,6 +27,8 @@ def test_shipped_files_equal_the_schema_defaults() -> None:
     ("vehicle.v_on_mps=.nan", ["vehicle.v_on_mps", "finite"]),
     ("mpc.horizon_steps=2.5", ["mpc.horizon_steps", "integer"]),
     ("mpc.nonsense=1", ["unknown parameter", "mpc.nonsense"]),
+    ("mpc.s_f=[0.0, 0.0]", ["mpc.s_f", "singular"]),
+    ("mpc.q=[0.0, 0.0]", ["mpc.q", "singular"]),
 ])
 def test_bad_values_are_refused_naming_key_and_range(item: str, words: list[str]) -> None:
     """Every refusal names the key and what was expected."""
@@ -67,8 +69,12 @@ def test_overrides_parse_yaml_values() -> None:
         parse_overrides(["novalue"])
 
 
-def test_cross_field_check() -> None:
-    """A window entirely behind the tip is refused at load."""
+def test_cross_field_checks() -> None:
+    """A window entirely behind the tip, or enumeration over a horizon it cannot enumerate,
+    is refused at load."""
+    with pytest.raises(ParamError, match=r"mpc.horizon_steps in \[1, 16\]"):
+        load_controller_config(CONFIG / "mpc.yaml",
+                               overrides=["mpc.solver=enumeration", "mpc.horizon_steps=20"])
     with pytest.raises(ParamError, match="window"):
         load_controller_config(CONFIG / "mpc.yaml",
                                overrides=["window.offset_m=-1.0", "window.length_m=0.5"])

@@ -61,3 +61,16 @@ def test_centre_reference_eqs_26_28() -> None:
     assert np.allclose(ref.centre[:, 1], ref.tip[:, 1] - D_H * np.cos(ang))
     assert np.allclose(ref.z12[:, 1], ref.z2)
     assert math.isclose(ref.centre[0, 1], -D_H)
+
+
+def test_reference_heading_is_bounded() -> None:
+    """Read literally, the first-angle rule gives the sample past a head the slope of the
+    tip-to-head interval, steep when the tip is millimetres from an off-centre head and
+    unbounded for two heads at one y; ``max_z2`` bounds it (the time-state form needs
+    |theta| < 90 deg)."""
+    heads = np.array([[0.302, 0.0002], [0.35, 0.3], [0.40, 0.3]])
+    ref = build_reference((0.30, 0.0), 0.0, heads, N, DZ3, D_H)
+    assert np.abs(ref.z2).max() > 5.0  # the literal rule's spike
+    ref = build_reference((0.30, 0.0), 0.0, heads, N, DZ3, D_H, max_z2=1.732)
+    assert np.abs(ref.z2).max() == pytest.approx(1.732)
+    assert np.isfinite(ref.centre).all()

@@ -54,6 +54,7 @@ class ControllerStats:
     deadline_misses: int = 0  # solve took longer than the control period or hit its budget
     budget_exceeded: int = 0
     nonfinite_detections: int = 0
+    outside_window: int = 0  # detections beyond the camera window (l_c x b_c), not used
     invalid_poses: int = 0
     detections: int = 0
     solve_ms: list[float] = field(default_factory=list)
@@ -73,7 +74,7 @@ class RowController:
         self.stats = ControllerStats()
         self.keep_solve_times = keep_solve_times
         self._planner = MpcPlanner(self.mpc, self.vehicle) if self.mpc.policy == "mpc" else None
-        self._sent: deque[tuple[float, TrackCommand]] = deque(maxlen=256)
+        self._sent: deque[tuple[float, TrackCommand]] = deque()  # pruned in _emit
         self._blind_from_y: float | None = None
 
     # -- parameters -------------------------------------------------------------------------
@@ -121,9 +122,15 @@ class RowController:
 
     def _ingest(self, det: Detections, pose: Pose) -> None:
         pts = np.asarray(det.points, dtype=float).reshape(-1, 2)
-        before = self.tracker.rejected_nonfinite
         at = det.pose if det.pose is not None else pose
         win, geo = self.window, self.vehicle
+        # Only heads inside the imaging range l_c x b_c count (Sec. 3.3); a camera whose field
+        # of view is wider reports more. Non-finite rows fail the test too: count them apart.
+        finite = np.isfinite(pts).all(axis=1)
+        inside = win.contains(np.where(finite[:, None], pts, 0.0), geo) & finite
+        self.stats.outside_window += int((finite & ~inside).sum())
+        pts = np.vstack((pts[inside], pts[~finite]))
+        before = self.tracker.rejected_nonfinite
 
         def in_view(points_field: np.ndarray) -> np.ndarray:
             return win.contains(field_to_vehicle(points_field, at), geo)
@@ -195,5 +202,10 @@ class RowController:
         return ControlOutput(cmd, status, ahead, None, pred)
 
     def _emit(self, t_s: float, out: ControlOutput) -> ControlOutput:
-        self._sent.append((t_s, out.command))
+        sent = self._sent
+        sent.append((t_s, out.command))
+        # Keep every command still in flight plus the last one already in effect.
+        horizon = t_s - self.mpc.actuator_delay_s
+        while len(sent) > 2 and sent[1][0] <= horizon:
+            sent.popleft()
         return out

@@ -43,13 +43,27 @@ class MpcParams:
                                     "commands already sent, s", 0.0, 2.0)
     max_blind_distance_m: float = param(1.5, "travel with no head in view before STOP (end of "
                                         "row), m", 0.05, 100.0)
+    max_reference_slope: float = param(1.732, "bound on |z2| = |tan| of the reference heading "
+                                       "(1.732: 60 deg; the time-state form needs < 90 deg)",
+                                       0.01, 100.0)
 
     def check(self) -> None:
         if self.horizon_s / self.horizon_steps <= 0.0:
             raise ParamError("horizon_s / horizon_steps must be > 0")
         if self.q[0] + self.s_f[0] <= 0.0:
-            raise ParamError("q[0] and s_f[0] cannot both be 0 (nothing would pull the harvest "
-                             "unit to the heads)")
+            raise ParamError("mpc.q[0] and mpc.s_f[0] cannot both be 0 (nothing would pull the "
+                             "harvest unit to the heads)")
+        # The Hessian (eq. 31) is positive definite only if the last input is weighted (through
+        # S_f) and, beyond N = 2, the stage weight Q is not zero.
+        if self.s_f[0] + self.s_f[1] <= 0.0:
+            raise ParamError("mpc.s_f = [0, 0] leaves the last input unweighted (singular "
+                             "Hessian); expected s_f[0] + s_f[1] > 0")
+        if self.horizon_steps > 2 and self.q[0] + self.q[1] <= 0.0:
+            raise ParamError("mpc.q = [0, 0] with mpc.horizon_steps > 2 gives a singular "
+                             "Hessian; expected q[0] + q[1] > 0")
+        if self.solver == "enumeration" and self.horizon_steps > 16:
+            raise ParamError(f"mpc.solver = 'enumeration' needs mpc.horizon_steps in [1, 16], "
+                             f"got {self.horizon_steps}")
 
     @property
     def dtau_s(self) -> float:
@@ -88,7 +102,7 @@ class MpcPlanner:
         p, d_h = self.params, self.vehicle.harvest_offset_m
         z2_now = math.tan(pose.theta)
         ref = build_reference(tip_position(pose, d_h), z2_now, heads_xy, p.horizon_steps,
-                              self.model.dz3_m, d_h, fallback_slope)
+                              self.model.dz3_m, d_h, fallback_slope, p.max_reference_slope)
         z0 = np.array([pose.x, z2_now])
         problem = self.cost.problem(z0, ref.z12, p.switch_penalty, u_prev)
         t0 = time.perf_counter()

@@ -10,6 +10,7 @@ tip to the vehicle centre.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,13 +32,17 @@ class Reference:
 
 def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.ndarray,
                     horizon_steps: int, dz3_m: float, harvest_offset_m: float,
-                    fallback_slope: float = 0.0) -> Reference:
+                    fallback_slope: float = 0.0, max_z2: float = math.inf) -> Reference:
     """The reference of eqs. (23)-(28).
 
     ``tip_xy``: the tip's (x_h, y_h) now (eq. 23's initial point). ``z2_now``: tan(theta) now,
     used as the "previous interval" of the first interval. ``heads_xy``: (n, 2) accepted heads
     ahead of the tip, field frame. With no head in view the reference continues from the tip
     with slope ``fallback_slope`` (dx/dy, e.g. the fitted row's), else straight along y.
+    ``max_z2`` bounds |z2| (tan of the reference heading): read literally, the first-angle
+    rule gives the first sample past a head the slope of the tip-to-head interval, which is
+    steep when the tip is millimetres from an off-centre head (and unbounded for heads at the
+    same y).
     """
     x_h, y_h = tip_xy
     n = horizon_steps
@@ -72,6 +77,8 @@ def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.nda
         else:
             z2[k] = -slopes[seg]
         prev_seg = seg
+    if max_z2 < math.inf:
+        np.clip(z2, -max_z2, max_z2, out=z2)
     cos_a = 1.0 / np.sqrt(1.0 + z2 * z2)  # cos(arctan z2); sin = z2 * cos
     centre = np.empty((n + 1, 2))
     centre[:, 0] = tip[:, 0] + harvest_offset_m * z2 * cos_a  # eq. 26

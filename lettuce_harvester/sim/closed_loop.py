@@ -51,7 +51,7 @@ def run_closed_loop(fld: Field, controller: RowController,
     geo = plant_geometry or controller.vehicle
     dt = controller.mpc.control_period_s
     cond = fld.conditions
-    camera = camera or IdealCamera(fld, controller.vehicle, controller.window, seed=seed)
+    camera = camera or IdealCamera(fld, geo, controller.window, seed=seed)
     actuators = actuators or DirectActuators(cond.actuator_latency)
     plant = Plant(fld.start, geo, SlipProcess(cond.slip[0], cond.slip[1], cond.slip_period,
                                               seed=seed + 1))

@@ -32,7 +32,8 @@ class SimParams:
                                       "mpc.actuator_delay_s as configured",
                                       choices=("field", "params"))
     end_margin_m: float = param(0.2, "the run ends when the tip is this far past the last "
-                                "head, m", 0.0, 10.0)
+                                "head (at least one step of travel, so it is measured), m",
+                                0.05, 10.0)
     max_time_s: float = param(0.0, "simulated time limit, s (0: three times the row at half "
                               "speed)", 0.0, 1e6)
 

@@ -97,7 +97,7 @@ def field_from_dict(doc: Any, src: str = "<field>", name: str = "field") -> Fiel
     unknown = set(doc) - {"start", "lettuce", "weeds", "conditions", "name"}
     if unknown:
         raise FieldError(f"{src}: unknown key(s) {sorted(unknown)}; expected start, lettuce, "
-                         "weeds, conditions")
+                         "weeds, conditions, name")
     if "lettuce" not in doc:
         raise FieldError(f"{src}: missing 'lettuce': a list of [x, y] head positions (metres)")
     lettuce = _points(doc["lettuce"], "lettuce", src)

@@ -39,8 +39,9 @@ def make_camera(fld: Field, cfg: ControllerConfig, sim: SimConfig) -> Camera:
     if sim.sim.camera == "rendered":
         from .camera_render import RenderedCamera  # OpenCV only when asked for
 
-        return RenderedCamera(fld, seed=sim.sim.seed)
-    return IdealCamera(fld, cfg.vehicle, cfg.window, seed=sim.sim.seed)
+        return RenderedCamera(fld, seed=sim.sim.seed, geometry=sim.vehicle, window=cfg.window)
+    # The camera rides on the true vehicle: cut the window with the plant's geometry.
+    return IdealCamera(fld, sim.vehicle, cfg.window, seed=sim.sim.seed)
 
 
 def make_actuators(fld: Field, sim: SimConfig) -> Actuators:

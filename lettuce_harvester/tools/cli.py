@@ -31,8 +31,8 @@ def _progress(enabled: bool):  # noqa: ANN202 - callback or None
 
 def _load(args: argparse.Namespace, preset: str) -> tuple[Field, ControllerConfig, SimConfig]:
     sim_over = list(args.sim_set or [])
-    if args.field:
-        sim_over.append(f"sim.field_file={args.field}")
+    if args.field:  # quoted: a path is a string even if it holds '#' or looks like a number
+        sim_over.append(f"sim.field_file={json.dumps(args.field)}")
     if args.scenario:
         sim_over.append(f"sim.scenario={args.scenario}")
     if args.camera:
@@ -120,6 +120,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for name in PRESETS:
         fld, cfg, sim = _load(args, name)
         results[name] = simulate(fld, cfg, sim)
+        if results[name].log.end_reason == "interrupted":
+            print("lettuce-harvester: interrupted", file=sys.stderr)
+            return 130
     rows = [dict(r.metrics, controller=n) for n, r in results.items()]
     if args.out:
         _write_outputs(Path(args.out), fld, results)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+
 import itertools
 import random
-
-import pytest
 
 from lettuce_harvester.can.config import BridgeParams, EcuParams
 from lettuce_harvester.can.faults import CanFaults

@@ -3,6 +3,12 @@ supervision and bus faults (virtual bus, or a scripted fake bus for failures).""
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+pytest.importorskip("hypothesis", reason="not installed: pip install -r requirements.txt")
+
 import itertools
 import math
 import time
@@ -10,7 +16,6 @@ import uuid
 from collections import deque
 
 import can
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -3,6 +3,11 @@ bus."""
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+
 import argparse
 import copy
 import threading
@@ -11,7 +16,6 @@ import uuid
 from pathlib import Path
 
 import can
-import pytest
 
 from lettuce_harvester.can.bridge import CanBridge
 from lettuce_harvester.can.config import BridgeConfig, BusParams, EcuConfig, EcuParams

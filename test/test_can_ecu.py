@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+pytest.importorskip("hypothesis", reason="not installed: pip install -r requirements.txt")
+
 import itertools
 import uuid
 
 import can
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

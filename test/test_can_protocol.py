@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+pytest.importorskip("hypothesis", reason="not installed: pip install -r requirements.txt")
+
 from pathlib import Path
 
 import can
-import pytest
 import yaml
 from cantools.autosar import compute_profile2_crc
 from hypothesis import given, settings

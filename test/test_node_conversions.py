@@ -7,12 +7,15 @@ fails here, not first on the harvester.
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("rosbags", reason="rosbags not installed: pip install -r requirements.txt")
+
 import array
 import math
 from types import SimpleNamespace
 
 import numpy as np
-import pytest
 
 from lettuce_harvester.control.commands import TrackCommand
 from lettuce_harvester.control.geometry import Pose, vehicle_to_field

@@ -7,6 +7,12 @@ on rendered frames, and the launch files against setup.py.
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("can", reason="python-can not installed: pip install -r requirements.txt")
+pytest.importorskip("cantools", reason="cantools not installed: pip install -r requirements.txt")
+pytest.importorskip("rosbags", reason="rosbags not installed: pip install -r requirements.txt")
+
 import ast
 import dataclasses
 import subprocess
@@ -16,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 
 from lettuce_harvester.control.commands import TrackCommand
 from lettuce_harvester.control.geometry import Pose

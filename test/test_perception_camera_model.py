@@ -3,13 +3,16 @@ calibration input (CameraInfo dicts, OpenCV FileStorage YAML, ROS camera_info YA
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("hypothesis", reason="not installed: pip install -r requirements.txt")
+
 import math
 from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -3,12 +3,15 @@ sweep that gives identical results in-process and with two worker processes."""
 
 from __future__ import annotations
 
+import pytest
+
+pytest.importorskip("rosbags", reason="rosbags not installed: pip install -r requirements.txt")
+
 import argparse
 import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from lettuce_harvester.control.config import load_controller_config
 from lettuce_harvester.params import ParamError

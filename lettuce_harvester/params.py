@@ -201,6 +201,18 @@ def to_flat(obj: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def read_yaml(path: str | Path, what: str, error: type[ValueError] = ParamError) -> Any:
+    """Parse one YAML file; an unreadable file or bad YAML raises ``error`` naming the file
+    (``what`` says which kind of file, e.g. "parameters file")."""
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {exc}") from None
+
+
 def load_params_file(path: str | Path, node_name: str) -> dict[str, Any]:
     """Read a ROS 2 params file and return the flat parameters for ``node_name``.
 
@@ -209,12 +221,7 @@ def load_params_file(path: str | Path, node_name: str) -> dict[str, Any]:
     ParamError naming the file.
     """
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ParamError(f"{path}: cannot read parameters file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ParamError(f"{path}: not valid YAML: {exc}") from None
+    doc = read_yaml(path, "parameters file")
     if not isinstance(doc, Mapping):
         raise ParamError(f"{path}: expected a mapping of node names to 'ros__parameters'")
     flat: dict[str, Any] = {}

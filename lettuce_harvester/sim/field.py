@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 
 from ..control.geometry import Pose
+from ..params import read_yaml
 
 
 class FieldError(ValueError):
@@ -143,13 +144,7 @@ def field_from_dict(doc: Any, src: str = "<field>", name: str = "field") -> Fiel
 def load_field(path: str | Path) -> Field:
     """Read and validate a field file (YAML)."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise FieldError(f"{path}: cannot read field file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise FieldError(f"{path}: not valid YAML: {exc}") from None
-    return field_from_dict(doc, str(path), name=path.stem)
+    return field_from_dict(read_yaml(path, "field file", FieldError), str(path), name=path.stem)
 
 
 def save_field(fld: Field, path: str | Path) -> None:

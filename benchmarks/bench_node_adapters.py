@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         np.ascontiguousarray(cv.to_bgr(arr, enc))
 
     def rgb_to_bgr_cv2() -> None:
-        from lettuce_harvester.nodes.cores import as_bgr8
+        from lettuce_harvester.nodes.camera_core import as_bgr8
 
         arr, enc = cv.image_to_array(rgb_msg)
         as_bgr8(arr, enc)

@@ -25,8 +25,8 @@ import numpy as np
 
 from lettuce_harvester.control.commands import TrackCommand
 from lettuce_harvester.control.geometry import Pose
+from lettuce_harvester.nodes import bridge_core, camera_core, mpc_core, sim_core
 from lettuce_harvester.nodes import conversions as cv
-from lettuce_harvester.nodes import cores
 from lettuce_harvester.nodes.launch_support import EXECUTABLES, node_parameters
 from lettuce_harvester.nodes.node_params import ParamTable
 from lettuce_harvester.params import ParamError, load_params_file
@@ -41,27 +41,27 @@ F = cv.RosbagsFactory(typesys.get_typestore(typesys.Stores.ROS2_JAZZY))
 def tables(channel: str, actuators: str = "virtual", **sim: Any) -> dict[str, ParamTable]:
     sim_over = {"sim.actuators": actuators, "node.can_channel": channel, **sim}
     return {
-        "sim": ParamTable(cores.sim_groups(), cores.sim_config_from_flat, sim_over),
-        "mpc": ParamTable(cores.mpc_groups(), cores.mpc_config_from_flat),
-        "bridge": ParamTable(cores.bridge_groups(), cores.bridge_config_from_flat,
+        "sim": ParamTable(sim_core.sim_groups(), sim_core.sim_config_from_flat, sim_over),
+        "mpc": ParamTable(mpc_core.mpc_groups(), mpc_core.mpc_config_from_flat),
+        "bridge": ParamTable(bridge_core.bridge_groups(), bridge_core.bridge_config_from_flat,
                              {"bus.interface": "virtual", "bus.channel": channel}),
     }
 
 
 def drive(fld: Field, actuators: str = "virtual", max_steps: int = 4000,
-          camera: cores.CameraCore | None = None, **sim: Any) -> tuple[cores.SimCore,
-                                                                        cores.MpcCore,
-                                                                        cores.BridgeCore]:
+          camera: camera_core.CameraCore | None = None, **sim: Any) -> tuple[sim_core.SimCore,
+                                                                        mpc_core.MpcCore,
+                                                                        bridge_core.BridgeCore]:
     """The whole node graph, one loop iteration per simulation step, through messages."""
     channel = f"wiring-{uuid.uuid4().hex}"
     t = tables(channel, actuators, **sim)
-    sim_core = cores.SimCore(fld, t["sim"].config)
-    mpc = cores.MpcCore(t["mpc"].config)
-    bridge = cores.BridgeCore(t["bridge"].config)
+    sim = sim_core.SimCore(fld, t["sim"].config)
+    mpc = mpc_core.MpcCore(t["mpc"].config)
+    bridge = bridge_core.BridgeCore(t["bridge"].config)
     try:
         assert bridge.configure(0.0) and bridge.activate(0.0)
-        while not sim_core.done and sim_core.steps < max_steps:
-            obs = sim_core.observe()
+        while not sim.done and sim.steps < max_steps:
+            obs = sim.observe()
             now = obs.t_ns * 1e-9
             stamp = cv.ns_to_stamp(F, obs.t_ns)
             odom = cv.pose_to_odometry(F, obs.pose, stamp, obs.speed_mps, obs.yaw_rate_radps)
@@ -76,23 +76,23 @@ def drive(fld: Field, actuators: str = "virtual", max_steps: int = 4000,
             msg = cv.detections_to_pose_array(F, pts, stamp)
             mpc.on_detections(*cv.pose_array_to_points(msg), now)
             cmd = cv.int8_to_command(cv.command_to_int8(F, mpc.step(now).command))
-            sim_core.on_command(cmd)
+            sim.on_command(cmd)
             bridge.on_command(int(cmd), now)
             bridge.tick(now)
-            sim_core.advance()
+            sim.advance()
     finally:
-        bridge.cleanup(sim_core.t_s)
-        sim_core.close()
-    return sim_core, mpc, bridge
+        bridge.cleanup(sim.t_s)
+        sim.close()
+    return sim, mpc, bridge
 
 
 def test_paper_row_through_all_cores_and_the_can_bus_within_10_mm() -> None:
-    sim_core, mpc, bridge = drive(paper())
-    m = sim_core.metrics()
-    assert sim_core.done
+    sim, mpc, bridge = drive(paper())
+    m = sim.metrics()
+    assert sim.done
     assert m["heads_reached"] == m["heads"] == 10
     assert m["max_abs_d_lc"] <= 0.010, m["d_lc"]
-    ecu = sim_core.actuators.ecu
+    ecu = sim.actuators.ecu
     assert ecu.accepted > 1000 and ecu.rejected_total == 0 and ecu.watchdog_trips == 0
     assert mpc.controller.stats.solves > 1000 and not mpc.rejected
     d = mpc.diagnostics("mpc_controller")
@@ -104,21 +104,21 @@ def test_direct_actuators_short_row_within_10_mm() -> None:
     heads = np.column_stack((0.30 + np.array([0.0, 0.015, -0.01, 0.02]),
                              0.6 + 0.3 * np.arange(4)))
     fld = Field(lettuce=heads, start=Pose(0.31, -0.6, 0.0), name="short")
-    sim_core, _, _ = drive(fld, actuators="direct")
-    m = sim_core.metrics()
+    sim, _, _ = drive(fld, actuators="direct")
+    m = sim.metrics()
     assert m["heads_reached"] == 4 and m["max_abs_d_lc"] <= 0.010, m["d_lc"]
 
 
 # --------------------------------------------------------------------------- MPC core rules
 
 
-def mpc_core(**over: Any) -> cores.MpcCore:
-    return cores.MpcCore(ParamTable(cores.mpc_groups(), cores.mpc_config_from_flat,
+def make_mpc(**over: Any) -> mpc_core.MpcCore:
+    return mpc_core.MpcCore(ParamTable(mpc_core.mpc_groups(), mpc_core.mpc_config_from_flat,
                                     over).config)
 
 
 def test_stop_until_inputs_arrive_and_on_stale_inputs() -> None:
-    core = mpc_core()
+    core = make_mpc()
     assert core.step(0.0).status == "waiting"
     head = np.array([[0.05, 1.1]])  # off to the right: the controller turns
     core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0)
@@ -145,7 +145,7 @@ def test_stop_until_inputs_arrive_and_on_stale_inputs() -> None:
     after = statuses[[s for s, _ in statuses].index("stale_odom"):]
     assert all(c is TrackCommand.STOP for _, c in after)
     # detections stop (odometry fresh): STOP after node.detections_timeout_s
-    core2 = mpc_core(**{"node.detections_timeout_s": 0.2})
+    core2 = make_mpc(**{"node.detections_timeout_s": 0.2})
     core2.on_detections(0.0, head, 0.0)
     out = []
     for k in range(12):
@@ -157,7 +157,7 @@ def test_stop_until_inputs_arrive_and_on_stale_inputs() -> None:
 
 
 def test_future_and_out_of_order_inputs_are_refused_and_counted() -> None:
-    core = mpc_core()
+    core = make_mpc()
     assert not core.on_odom(5.0, Pose(0, 0, 0), now_s=1.0)
     assert core.on_odom(1.0, Pose(0, 0, 0), 1.0)
     assert not core.on_odom(0.5, Pose(0, 0, 0), 1.0)
@@ -170,7 +170,7 @@ def test_future_and_out_of_order_inputs_are_refused_and_counted() -> None:
 
 
 def test_pose_at_detection_stamp_is_interpolated() -> None:
-    core = mpc_core()
+    core = make_mpc()
     core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0)
     core.on_odom(0.1, Pose(0.01, 0.02, 0.1), 0.1)
     p = core.pose_at(0.05)
@@ -179,18 +179,18 @@ def test_pose_at_detection_stamp_is_interpolated() -> None:
 
 
 def test_odometry_is_extrapolated_with_the_commands_sent() -> None:
-    core = mpc_core()
+    core = make_mpc()
     core._sent.append((0.0, TrackCommand.STRAIGHT))
     core.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0)
     p = core._current_pose(1.1)
     assert np.isclose(p.y, 1.0 + 0.06 * 0.1) and np.isclose(p.x, 0.0)
-    off = mpc_core(**{"node.extrapolate_odom": False})
+    off = make_mpc(**{"node.extrapolate_odom": False})
     off.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0)
     assert off._current_pose(1.1) == Pose(0.0, 1.0, 0.0)
 
 
 def test_live_parameter_change_is_refused_with_range_or_applied_between_steps() -> None:
-    table = ParamTable(cores.mpc_groups(), cores.mpc_config_from_flat)
+    table = ParamTable(mpc_core.mpc_groups(), mpc_core.mpc_config_from_flat)
     ok, reason, _ = table.check({"mpc.horizon_steps": 0})
     assert not ok and "mpc.horizon_steps" in reason and "[1, 30]" in reason
     ok, reason, _ = table.check({"mpc.solver": "magic"})
@@ -200,7 +200,7 @@ def test_live_parameter_change_is_refused_with_range_or_applied_between_steps() 
     ok, reason, _ = table.check({"window.offset_m": -1.0, "window.length_m": 0.5})
     assert not ok and "window" in reason  # the component's cross-field check
     assert table.check({"use_sim_time": True})[0]  # not ours: passes
-    core = cores.MpcCore(table.config)
+    core = mpc_core.MpcCore(table.config)
     for k in range(3):
         core.on_odom(0.04 * k, Pose(0.3, -1.35, 0.0), 0.04 * k)
         core.on_detections(0.04 * k, np.array([[0.0, 1.1]]), 0.04 * k)
@@ -224,7 +224,7 @@ def test_bridge_lifecycle_puts_stop_on_the_bus() -> None:
     from lettuce_harvester.can.protocol import HarvesterProtocol
 
     channel = f"bridge-{uuid.uuid4().hex}"
-    cfg = ParamTable(cores.bridge_groups(), cores.bridge_config_from_flat,
+    cfg = ParamTable(bridge_core.bridge_groups(), bridge_core.bridge_config_from_flat,
                      {"bus.interface": "virtual", "bus.channel": channel}).config
     listener = can.Bus(interface="virtual", channel=channel)
     proto = HarvesterProtocol()
@@ -235,7 +235,7 @@ def test_bridge_lifecycle_puts_stop_on_the_bus() -> None:
             out.append(proto.decode(m))
         return out
 
-    core = cores.BridgeCore(cfg)
+    core = bridge_core.BridgeCore(cfg)
     try:
         assert not core.on_command(2, 0.0) and core.counters["ignored_inactive"] == 1
         assert core.configure(0.0)
@@ -264,9 +264,9 @@ def test_bridge_configure_fails_when_the_bus_cannot_open() -> None:
     def broken(params: Any) -> Any:
         raise OSError("no such device can9")
 
-    cfg = ParamTable(cores.bridge_groups(), cores.bridge_config_from_flat,
+    cfg = ParamTable(bridge_core.bridge_groups(), bridge_core.bridge_config_from_flat,
                      {"bus.channel": "can9"}).config
-    core = cores.BridgeCore(cfg, bus_factory=broken)
+    core = bridge_core.BridgeCore(cfg, bus_factory=broken)
     assert not core.configure(0.0)
     assert "can9" in core.last_error and core.state == "unconfigured"
     d = core.diagnostics("can_bridge")
@@ -281,10 +281,10 @@ def test_bridge_configure_turns_an_exception_into_a_failure(
         raise ImportError("No module named 'cantools'")
 
     monkeypatch.setattr(bridge_module, "CanBridge", broken)
-    cfg = ParamTable(cores.bridge_groups(), cores.bridge_config_from_flat,
+    cfg = ParamTable(bridge_core.bridge_groups(), bridge_core.bridge_config_from_flat,
                      {"bus.interface": "virtual",
                       "bus.channel": f"bridge-{uuid.uuid4().hex}"}).config
-    core = cores.BridgeCore(cfg)
+    core = bridge_core.BridgeCore(cfg)
     assert not core.configure(0.0)  # no exception escapes (rclpy would swallow it)
     assert core.last_error.startswith("configure failed: ImportError(")
     assert "cantools" in core.last_error
@@ -306,8 +306,8 @@ def test_camera_core_on_rendered_frames_through_image_messages() -> None:
     from lettuce_harvester.sim.camera_render import SceneRenderer
 
     fld = paper()
-    table = ParamTable(cores.camera_groups(), cores.camera_config_from_flat)
-    camera = cores.CameraCore(table.config)
+    table = ParamTable(camera_core.camera_groups(), camera_core.camera_config_from_flat)
+    camera = camera_core.CameraCore(table.config)
     renderer = SceneRenderer(fld, CameraModel(), seed=3)
     found = 0
     for k, y in enumerate(np.linspace(-0.9, 1.5, 4)):
@@ -388,12 +388,12 @@ def test_shipped_params_files_validate_for_each_node(node: str, component: str) 
     files = [ROOT / "config" / component, ROOT / "config" / "nodes.yaml"]
     params = node_parameters(node, files, use_sim_time=True)
     assert params["use_sim_time"] is True
-    groups = {"camera_node": cores.camera_groups, "mpc_controller": cores.mpc_groups,
-              "can_bridge": cores.bridge_groups, "sim_vehicle": cores.sim_groups}[node]()
-    table = ParamTable(groups, {"camera_node": cores.camera_config_from_flat,
-                                "mpc_controller": cores.mpc_config_from_flat,
-                                "can_bridge": cores.bridge_config_from_flat,
-                                "sim_vehicle": cores.sim_config_from_flat}[node])
+    groups = {"camera_node": camera_core.camera_groups, "mpc_controller": mpc_core.mpc_groups,
+              "can_bridge": bridge_core.bridge_groups, "sim_vehicle": sim_core.sim_groups}[node]()
+    table = ParamTable(groups, {"camera_node": camera_core.camera_config_from_flat,
+                                "mpc_controller": mpc_core.mpc_config_from_flat,
+                                "can_bridge": bridge_core.bridge_config_from_flat,
+                                "sim_vehicle": sim_core.sim_config_from_flat}[node])
     ok, reason, _ = table.check({k: v for k, v in params.items() if k != "use_sim_time"})
     assert ok, reason
     # config/nodes.yaml holds exactly the node.* defaults
@@ -414,7 +414,9 @@ def test_launch_parameters_coerce_and_refuse() -> None:
 def test_pure_modules_do_not_import_rclpy() -> None:
     """The cores and conversions import (and run) without ROS; rclpy stays in the nodes."""
     code = ("import sys\n"
-            "import lettuce_harvester.nodes.conversions, lettuce_harvester.nodes.cores\n"
+            "import lettuce_harvester.nodes.conversions, lettuce_harvester.nodes.camera_core\n"
+            "import lettuce_harvester.nodes.mpc_core, lettuce_harvester.nodes.bridge_core\n"
+            "import lettuce_harvester.nodes.sim_core\n"
             "import lettuce_harvester.nodes.diagnostics, lettuce_harvester.nodes.node_params\n"
             "import lettuce_harvester.nodes.launch_support\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces',"
@@ -425,14 +427,14 @@ def test_pure_modules_do_not_import_rclpy() -> None:
 
 def test_sim_core_refuses_a_missing_field_file(tmp_path: Path) -> None:
     with pytest.raises(ParamError, match="not a file"):
-        cores.sim_config_from_flat({"sim.field_file": str(tmp_path / "none.yaml")})
-    cfg = cores.sim_config_from_flat({})
+        sim_core.sim_config_from_flat({"sim.field_file": str(tmp_path / "none.yaml")})
+    cfg = sim_core.sim_config_from_flat({})
     assert dataclasses.replace(cfg.sim, field_file="").scenario == "paper"
 
 
 def test_sim_core_catches_up_and_records_the_states_passed_over() -> None:
-    cfg = cores.sim_config_from_flat({})
-    core = cores.SimCore(paper(), cfg)
+    cfg = sim_core.sim_config_from_flat({})
+    core = sim_core.SimCore(paper(), cfg)
     try:
         core.observe()
         assert core.advance_to(1, 50) == 1 and core.caught_up_steps == 0
@@ -452,8 +454,8 @@ def test_sim_core_catches_up_and_records_the_states_passed_over() -> None:
 def test_read_only_parameters_exist() -> None:
     from lettuce_harvester.nodes import node_params as npm
 
-    for names, groups in ((npm.CAMERA_READ_ONLY, cores.camera_groups()),
-                          (npm.MPC_READ_ONLY, cores.mpc_groups()),
-                          (npm.BRIDGE_READ_ONLY, cores.bridge_groups())):
+    for names, groups in ((npm.CAMERA_READ_ONLY, camera_core.camera_groups()),
+                          (npm.MPC_READ_ONLY, mpc_core.mpc_groups()),
+                          (npm.BRIDGE_READ_ONLY, bridge_core.bridge_groups())):
         table = ParamTable(groups, lambda flat: flat)
         assert names and set(names) <= set(table.specs), names

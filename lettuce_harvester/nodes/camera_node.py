@@ -32,7 +32,7 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from ..params import ParamError
 from . import conversions as cv
-from .cores import (
+from .camera_core import (
     CameraCore,
     CameraNodeConfig,
     camera_config_from_flat,

@@ -35,7 +35,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_msgs.msg import Bool, Empty, Int8
 
 from . import conversions as cv
-from .cores import BridgeCore, BridgeNodeConfig, bridge_config_from_flat, bridge_groups
+from .bridge_core import BridgeCore, BridgeNodeConfig, bridge_config_from_flat, bridge_groups
 from .node_params import BRIDGE_READ_ONLY, ParamTable
 from .ros_common import COMMAND_QOS, DEFAULT_QOS, RclpyFactory, now_s, run
 from .ros_params import NodeParameters

@@ -25,10 +25,13 @@ EXECUTABLES = {"camera_node": "camera_node", "mpc_controller": "mpc_controller",
 
 def node_groups(node_name: str) -> dict[str, type]:
     """The parameter groups (prefix -> dataclass) a node declares."""
-    from . import cores
+    from .bridge_core import bridge_groups
+    from .camera_core import camera_groups
+    from .mpc_core import mpc_groups
+    from .sim_core import sim_groups
 
-    table = {"camera_node": cores.camera_groups, "mpc_controller": cores.mpc_groups,
-             "can_bridge": cores.bridge_groups, "sim_vehicle": cores.sim_groups}
+    table = {"camera_node": camera_groups, "mpc_controller": mpc_groups,
+             "can_bridge": bridge_groups, "sim_vehicle": sim_groups}
     if node_name not in table:
         raise ParamError(f"unknown node {node_name!r}; expected one of {', '.join(table)}")
     return table[node_name]()

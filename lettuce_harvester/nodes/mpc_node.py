@@ -10,7 +10,7 @@ Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interfa
   use_sim_time), ``mpc/reference_path`` and ``mpc/predicted_path`` (nav_msgs/Path, odom frame,
   the vehicle centre over the horizon) and ``diagnostics`` every ``node.diagnostics_period_s``.
 
-The work is ``cores.MpcCore`` (``RowController`` plus the stale-input rules: STOP on missing or
+The work is ``mpc_core.MpcCore`` (``RowController`` plus the stale-input rules: STOP on missing or
 stale odometry or detections, never a held turn). A malformed message (wrong frame, NaN pose,
 non-unit quaternion, future stamp) is counted per reason, logged throttled, and dropped.
 Parameter changes are validated on set and swapped in at the start of the next period; a new
@@ -29,7 +29,7 @@ from rclpy.node import Node
 from std_msgs.msg import Int8
 
 from . import conversions as cv
-from .cores import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
+from .mpc_core import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
 from .node_params import MPC_READ_ONLY, ParamTable
 from .ros_common import COMMAND_QOS, DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
 from .ros_params import NodeParameters

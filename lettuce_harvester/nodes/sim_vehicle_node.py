@@ -46,7 +46,6 @@ from visualization_msgs.msg import MarkerArray
 
 from ..control.commands import TrackCommand
 from . import conversions as cv
-from .cores import SimCore, SimNodeConfig, load_field_for, sim_config_from_flat, sim_groups
 from .node_params import ParamTable
 from .ros_common import (
     COMMAND_QOS,
@@ -59,6 +58,7 @@ from .ros_common import (
     steady_clock,
 )
 from .ros_params import NodeParameters
+from .sim_core import SimCore, SimNodeConfig, load_field_for, sim_config_from_flat, sim_groups
 
 NODE_NAME = "sim_vehicle"
 

@@ -1,0 +1,238 @@
+"""mpc_controller's core: odometry + detections -> ``RowController.step`` each period; no rclpy.
+
+``MpcCore`` holds the input buffers and the stale-input rules (see ``MpcCore``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..control.commands import TrackCommand
+from ..control.config import GROUPS as MPC_GROUPS
+from ..control.config import ControllerConfig, config_from_flat, make_controller
+from ..control.controller import ControlOutput
+from ..control.detections import Detections
+from ..control.geometry import Pose
+from ..control.kinematics import advance
+from ..params import build
+from . import diagnostics as diag
+from .node_params import (
+    MpcNodeParams,
+)
+
+
+@dataclass(frozen=True)
+class MpcNodeConfig:
+    """Everything mpc_controller is configured with."""
+
+    controller: ControllerConfig
+    node: MpcNodeParams
+
+
+def mpc_groups() -> dict[str, type]:
+    """mpc_controller's parameter groups: config/mpc.yaml's plus ``node``."""
+    return {**MPC_GROUPS, "node": MpcNodeParams}
+
+
+def mpc_config_from_flat(flat: dict[str, Any]) -> MpcNodeConfig:
+    """Validate mpc_controller's flat parameters (ParamError names key and range)."""
+    ctrl = config_from_flat({k: v for k, v in flat.items() if not k.startswith("node.")},
+                            "mpc_controller")
+    return MpcNodeConfig(ctrl, build(MpcNodeParams, flat, "node"))
+
+
+@dataclass(frozen=True)
+class MpcStep:
+    """One control period's outcome, for the node to publish.
+
+    ``status``: the controller's (tracking, blind, end_of_row, invalid_pose) or the node's
+    (waiting, stale_odom, stale_detections); ``reference`` / ``predicted`` are (N+1, 2) field
+    frame centre paths (None without an MPC plan), pose k at ``t_s + k * path_dt_s``.
+    """
+
+    t_s: float
+    command: TrackCommand
+    status: str
+    output: ControlOutput | None
+    reference: np.ndarray | None = None
+    predicted: np.ndarray | None = None
+    path_dt_s: float = 0.0
+
+
+class MpcCore:
+    """The controller with its input buffers and stale-input rules.
+
+    Defined behaviour (documented in docs/ros_interface.md):
+
+    * no odometry yet, or no detections message yet -> STOP, status ``waiting``;
+    * newest odometry older than ``node.odom_timeout_s`` -> STOP, ``stale_odom``;
+    * no detections message for ``node.detections_timeout_s`` (camera or detector down) ->
+      STOP, ``stale_detections``. An *empty* detections message is fresh: the controller's own
+      rule applies (follow the fitted row, STOP after ``mpc.max_blind_distance_m``);
+    * otherwise ``RowController.step`` with the pose extrapolated to the control time and the
+      newest frame's heads (with the pose at the frame's stamp, interpolated from odometry);
+      a frame superseded before a step is counted (``superseded_frames``), never replayed.
+
+    STOP is never a held turn: every stale case sends STOP each period until the inputs are
+    fresh again, then control resumes. Inputs stamped in the future (beyond
+    ``node.max_future_s``) or out of order are refused and counted.
+    """
+
+    def __init__(self, config: MpcNodeConfig) -> None:
+        self.config = config
+        self.controller = make_controller(config.controller, keep_solve_times=False)
+        self._odom: deque[tuple[float, Pose]] = deque(maxlen=400)
+        self._frame: Detections | None = None
+        self._last_frame_stamp: float | None = None
+        self._last_frame_rx: float | None = None
+        self._sent: deque[tuple[float, TrackCommand]] = deque(maxlen=256)
+        self._last_step_s: float | None = None
+        self.last: MpcStep | None = None
+        self.rejected: dict[str, int] = {}
+        self.counters: dict[str, int] = {
+            "frames": 0, "superseded_frames": 0, "stale_odom_periods": 0,
+            "stale_detections_periods": 0, "waiting_periods": 0, "missed_periods": 0,
+            "overruns": 0, "param_updates": 0}
+        self.step_times = diag.TimeWindow()
+        self.solve_times = diag.TimeWindow()
+        self._problems_reported = 0
+
+    # -- parameters ------------------------------------------------------------------------
+    def set_config(self, config: MpcNodeConfig) -> None:
+        """Apply new (validated) parameters between two steps; the head map is kept."""
+        c = config.controller
+        self.controller.set_params(mpc=c.mpc, vehicle=c.vehicle, window=c.window)
+        self.controller.tracker.params = c.tracking
+        self.controller.gate.params = c.row_gate
+        self.config = config
+        self.counters["param_updates"] += 1
+
+    # -- inputs ----------------------------------------------------------------------------
+    def reject(self, reason: str) -> None:
+        """Count a refused input (conversion errors included)."""
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def on_odom(self, stamp_s: float, pose: Pose, now_s: float) -> bool:
+        """An odometry pose (core field frame); False if refused."""
+        if stamp_s > now_s + self.config.node.max_future_s:
+            self.reject("odom_future_stamp")
+            return False
+        if self._odom and stamp_s < self._odom[-1][0]:
+            self.reject("odom_out_of_order")
+            return False
+        self._odom.append((stamp_s, pose))
+        return True
+
+    def on_detections(self, stamp_s: float, points: np.ndarray, now_s: float) -> bool:
+        """One frame's head centres (core vehicle frame); False if refused."""
+        if stamp_s > now_s + self.config.node.max_future_s:
+            self.reject("detections_future_stamp")
+            return False
+        if self._last_frame_stamp is not None and stamp_s < self._last_frame_stamp:
+            self.reject("detections_out_of_order")
+            return False
+        if self._frame is not None:
+            self.counters["superseded_frames"] += 1
+        self.counters["frames"] += 1
+        self._frame = Detections(stamp_s, np.asarray(points, dtype=float).reshape(-1, 2),
+                                 self.pose_at(stamp_s))
+        self._last_frame_stamp = stamp_s
+        self._last_frame_rx = now_s
+        return True
+
+    def pose_at(self, t_s: float) -> Pose | None:
+        """Odometry pose at ``t_s`` (linear interpolation; the nearest end within the odometry
+        timeout outside the buffer; None when there is none)."""
+        if not self._odom:
+            return None
+        tol = self.config.node.odom_timeout_s
+        first, last = self._odom[0], self._odom[-1]
+        if t_s <= first[0]:
+            return first[1] if first[0] - t_s <= tol else None
+        if t_s >= last[0]:
+            return last[1] if t_s - last[0] <= tol else None
+        for (t0, p0), (t1, p1) in zip(reversed(list(self._odom)[:-1]), reversed(self._odom),
+                                      strict=True):
+            if t0 <= t_s <= t1:
+                f = 0.0 if t1 == t0 else (t_s - t0) / (t1 - t0)
+                return Pose(p0.x + f * (p1.x - p0.x), p0.y + f * (p1.y - p0.y),
+                            p0.theta + f * (p1.theta - p0.theta))
+        return last[1]
+
+    def _command_at(self, t_s: float) -> TrackCommand:
+        active = TrackCommand.STOP
+        for ts, cmd in self._sent:
+            if ts <= t_s:
+                active = cmd
+            else:
+                break
+        return active
+
+    def _current_pose(self, now_s: float) -> Pose:
+        stamp, pose = self._odom[-1]
+        age = now_s - stamp
+        if not self.config.node.extrapolate_odom or age <= 0.0:
+            return pose
+        geo = self.config.controller.vehicle
+        delay = self.config.controller.mpc.actuator_delay_s
+        cmd = self._command_at(stamp - delay)
+        return advance(pose, cmd, age, geo.track_gauge_m, geo.v_on_mps)
+
+    # -- the control period ----------------------------------------------------------------
+    def step(self, now_s: float) -> MpcStep:
+        """Decide the command for the period starting at ``now_s``."""
+        wall0 = time.perf_counter()
+        period = self.config.controller.mpc.control_period_s
+        if self._last_step_s is not None and now_s - self._last_step_s > 1.5 * period:
+            self.counters["missed_periods"] += round((now_s - self._last_step_s)
+                                                         / period) - 1
+        self._last_step_s = now_s
+        node = self.config.node
+        if not self._odom or self._last_frame_rx is None:
+            self.counters["waiting_periods"] += 1
+            out = MpcStep(now_s, TrackCommand.STOP, "waiting", None)
+        elif now_s - self._odom[-1][0] > node.odom_timeout_s:
+            self.counters["stale_odom_periods"] += 1
+            out = MpcStep(now_s, TrackCommand.STOP, "stale_odom", None)
+        elif now_s - self._last_frame_rx > node.detections_timeout_s:
+            self.counters["stale_detections_periods"] += 1
+            out = MpcStep(now_s, TrackCommand.STOP, "stale_detections", None)
+        else:
+            frame, self._frame = self._frame, None
+            ctl = self.controller.step(now_s, self._current_pose(now_s), frame)
+            ref = pred = None
+            dt = 0.0
+            if ctl.plan is not None:
+                ref, pred = ctl.plan.reference.centre, ctl.plan.predicted
+                mpc = self.config.controller.mpc
+                dt = mpc.horizon_s / mpc.horizon_steps
+                self.solve_times.add(ctl.plan.solve_time_ms)
+            out = MpcStep(now_s, ctl.command, ctl.status, ctl, ref, pred, dt)
+        self._sent.append((now_s, out.command))
+        self.last = out
+        ms = 1e3 * (time.perf_counter() - wall0)
+        self.step_times.add(ms)
+        if ms > 1e3 * period:
+            self.counters["overruns"] += 1
+        return out
+
+    def diagnostics(self, node_name: str) -> diag.DiagStatus:
+        st = self.controller.stats
+        problems = (st.deadline_misses + sum(self.rejected.values()) + st.nonfinite_detections
+                    + self.counters["overruns"])
+        extra: dict[str, Any] = dict(self.counters)
+        extra["recent_problems"] = problems - self._problems_reported
+        extra["tracks"] = len(self.controller.tracker.tracks)
+        self._problems_reported = problems
+        last = self.last
+        solve = {**self.solve_times.summary("solve"), **self.step_times.summary("step")}
+        return diag.mpc_status(node_name, last.status if last else "waiting",
+                               last.command.name if last else TrackCommand.STOP.name, st,
+                               self.controller.gate.rejected, self.rejected, extra, solve)
+
+

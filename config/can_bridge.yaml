@@ -20,8 +20,9 @@ can_bridge:
     bridge:
       period_s: 0.04              # cyclic TRACK_CMD, also sent at once on change
       watchdog_periods: 3         # no fresh command for 3 * 0.04 s -> STOP
-      status_timeout_s: 0.25      # no valid TRACK_STATUS -> status stale
-      mismatch_tolerance_s: 0.2   # command vs reported tracks may differ this long
+      status_timeout_s: 0.25      # no valid TRACK_STATUS for this long -> STOP (STATUS_LOST)
+      mismatch_tolerance_s: 0.2   # tracks differ from the command longer -> TRACK_FAULT latched
+      require_status: true        # drive only while the ECU is heard; false: bench without ECU
       min_dwell_s: 0.0            # relay protection between command changes; 0 = off
       max_counter_delta: 1        # status alive counter: 1 = reject every skip
       log_throttle_s: 5.0

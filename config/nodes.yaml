@@ -20,6 +20,7 @@ mpc_controller:
       odom_timeout_s: 0.25           # older odometry -> STOP (stale_odom)
       detections_timeout_s: 0.5      # no detections message for this long -> STOP
       max_future_s: 0.1              # inputs stamped further ahead are refused
+      clock_jump_s: 1.0              # ROS time jump (ahead of monotonic; any step back) -> STOP
       extrapolate_odom: true         # predict the pose to the control time
       publish_paths: true            # mpc/reference_path, mpc/predicted_path
       diagnostics_period_s: 1.0
@@ -31,6 +32,7 @@ can_bridge:
       autostart: true                # configure + activate at start-up
       tick_period_s: 0.01            # bridge core tick (watchdog resolution)
       state_period_s: 0.04           # tracks/state publication period
+      clock_jump_s: 1.0              # ROS time jump -> STOP until a command after it
       diagnostics_period_s: 1.0
 
 sim_vehicle:

@@ -36,9 +36,13 @@ P = HarvesterProtocol()
 
 
 def _pair(**bridge_kw: object) -> tuple[CanBridge, can.BusABC]:
-    """A bridge on a fresh virtual channel and a raw bus on the same channel to watch it."""
+    """A bridge on a fresh virtual channel and a raw bus on the same channel to watch it.
+
+    No ECU answers here, so ``require_status`` is off unless a test asks for it (the status
+    reactions are tested with scripted TRACK_STATUS frames)."""
     channel = f"test-{uuid.uuid4().hex}"
     watcher = can.Bus(interface="virtual", channel=channel)
+    bridge_kw.setdefault("require_status", False)
     cfg = BridgeConfig(bus=BusParams(interface="virtual", channel=channel),
                        bridge=BridgeParams(**bridge_kw))  # type: ignore[arg-type]
     return CanBridge(cfg, protocol=P), watcher
@@ -305,8 +309,10 @@ class Factory:
 
 
 def _fake_bridge(**bus_kw: object) -> tuple[CanBridge, Factory]:
+    """A bridge on scripted fake buses (no ECU: ``require_status`` off)."""
     factory = Factory()
-    cfg = BridgeConfig(bus=BusParams(interface="virtual", channel="x", **bus_kw))  # type: ignore
+    cfg = BridgeConfig(bus=BusParams(interface="virtual", channel="x", **bus_kw),  # type: ignore
+                       bridge=BridgeParams(require_status=False))
     return CanBridge(cfg, protocol=P, bus_factory=factory), factory
 
 

@@ -155,14 +155,19 @@ def test_ecu_watchdog_when_the_bridge_dies_and_recovery() -> None:
     assert ecu.watchdog_trips == 1
     restarted = CanBridge(BridgeConfig(bus=bus), protocol=P)
     t2 = t + 1.0
+    restarted.tick(t2)
     restarted.set_command(TrackCommand.LEFT, t2)
-    ecu.tick(t2)
+    ecu.tick(t2)  # the ECU's status: the restarted bridge has not heard it yet -> STOP
+    assert ecu.tracks == TrackCommand.STOP
+    restarted.poll(t2)
+    restarted.set_command(TrackCommand.LEFT, t2 + 0.01)  # ECU heard: drive
+    ecu.tick(t2 + 0.01)
     assert ecu.tracks == TrackCommand.LEFT and ecu.state == EcuState.ACTIVE
 
 
-def test_stuck_relay_reports_relay_fault_and_bridge_mismatch() -> None:
-    """A relay stuck open: status says RELAY_FAULT, and the bridge flags a mismatch after its
-    tolerance."""
+def test_stuck_relay_reports_relay_fault_and_bridge_latches_stop() -> None:
+    """A relay stuck open: status says RELAY_FAULT, the bridge latches a track fault and sends
+    STOP(TRACK_FAULT) although the controller keeps commanding STRAIGHT; diagnostics say why."""
     channel = f"ecu-{uuid.uuid4().hex}"
     bus = BusParams(interface="virtual", channel=channel)
     ecu = EcuEmulator(EcuConfig(bus=bus), protocol=P)
@@ -174,12 +179,22 @@ def test_stuck_relay_reports_relay_fault_and_bridge_mismatch() -> None:
         bridge.set_command(TrackCommand.STRAIGHT, t)
         ecu.tick(t)
         bridge.poll(t)
-    assert ecu.tracks == TrackCommand.RIGHT
-    assert bridge.status is not None and bridge.status.state == EcuState.RELAY_FAULT
-    assert bridge.status.faults & EcuFault.RELAY
-    assert bridge.mismatch_active
+    assert bridge.track_fault.latched and "RELAY_FAULT" in bridge.track_fault.reason
+    assert bridge.output == TrackCommand.STOP and bridge.mode == Mode.TRACK_FAULT
+    assert ecu.tracks == TrackCommand.STOP  # both relays opened by the bridge's STOP
+    assert bridge.ecu_fault_frames["relay"] >= 1
     d = bridge.diagnostics()
-    assert d["level"] == 2 and "relay" in d["message"]
+    assert d["level"] == 2 and "track fault latched" in d["message"]
+    t = 12 * 0.04
+    bridge.set_command(TrackCommand.STRAIGHT, t)
+    ecu.tick(t)
+    assert ecu.tracks == TrackCommand.STOP  # still latched: commands do not clear it
+    assert bridge.reset_faults(t)  # relays agree with STOP now: the reset is accepted
+    for k in range(1, 8):  # drives again, the stuck relay shows again, latched again
+        bridge.set_command(TrackCommand.STRAIGHT, t + k * 0.04)
+        ecu.tick(t + k * 0.04)
+        bridge.poll(t + k * 0.04)
+    assert bridge.track_fault.latched and bridge.track_fault.trips == 2
 
 
 @settings(max_examples=100, deadline=None)

@@ -65,7 +65,7 @@ def drive(fld: Field, actuators: str = "virtual", max_steps: int = 4000,
             now = obs.t_ns * 1e-9
             stamp = cv.ns_to_stamp(F, obs.t_ns)
             odom = cv.pose_to_odometry(F, obs.pose, stamp, obs.speed_mps, obs.yaw_rate_radps)
-            mpc.on_odom(*cv.odometry_to_pose(odom), now)
+            mpc.on_odom(*cv.odometry_to_pose(odom), now, now)
             if obs.image is not None:
                 assert camera is not None
                 img, enc = cv.image_to_array(cv.array_to_image(F, obs.image, "bgr8", stamp))
@@ -74,8 +74,8 @@ def drive(fld: Field, actuators: str = "virtual", max_steps: int = 4000,
             else:
                 pts = obs.detections
             msg = cv.detections_to_pose_array(F, pts, stamp)
-            mpc.on_detections(*cv.pose_array_to_points(msg), now)
-            cmd = cv.int8_to_command(cv.command_to_int8(F, mpc.step(now).command))
+            mpc.on_detections(*cv.pose_array_to_points(msg), now, now)
+            cmd = cv.int8_to_command(cv.command_to_int8(F, mpc.step(now, now).command))
             sim.on_command(cmd)
             bridge.on_command(int(cmd), now)
             bridge.tick(now)
@@ -119,50 +119,50 @@ def make_mpc(**over: Any) -> mpc_core.MpcCore:
 
 def test_stop_until_inputs_arrive_and_on_stale_inputs() -> None:
     core = make_mpc()
-    assert core.step(0.0).status == "waiting"
+    assert core.step(0.0, 0.0).status == "waiting"
     head = np.array([[0.05, 1.1]])  # off to the right: the controller turns
-    core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0)
-    core.on_detections(0.0, head, 0.0)
-    first = core.step(0.0)  # both inputs fresh: the controller drives (head not yet confirmed)
+    core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0, 0.0)
+    core.on_detections(0.0, head, 0.0, 0.0)
+    first = core.step(0.0, 0.0)  # both fresh: it drives (head not yet confirmed)
     assert first.status == "blind" and first.command is TrackCommand.STRAIGHT
     # drive a few periods with fresh inputs: the command is a driving one
     cmds = []
     for k in range(1, 20):
         t = 0.04 * k
-        core.on_odom(t, Pose(0.0, 0.0024 * k, 0.0), t)
-        core.on_detections(t, head - [0.0, 0.0024 * k], t)
-        cmds.append(core.step(t).command)
+        core.on_odom(t, Pose(0.0, 0.0024 * k, 0.0), t, t)
+        core.on_detections(t, head - [0.0, 0.0024 * k], t, t)
+        cmds.append(core.step(t, t).command)
     assert TrackCommand.STOP not in cmds[5:]
     # odometry stops: STOP after node.odom_timeout_s, every period, no held turn
     t_last = 0.04 * 19
     statuses = []
     for k in range(1, 15):
         t = t_last + 0.04 * k
-        core.on_detections(t, head, t)
-        s = core.step(t)
+        core.on_detections(t, head, t, t)
+        s = core.step(t, t)
         statuses.append((s.status, s.command))
     assert ("stale_odom", TrackCommand.STOP) in statuses
     after = statuses[[s for s, _ in statuses].index("stale_odom"):]
     assert all(c is TrackCommand.STOP for _, c in after)
     # detections stop (odometry fresh): STOP after node.detections_timeout_s
     core2 = make_mpc(**{"node.detections_timeout_s": 0.2})
-    core2.on_detections(0.0, head, 0.0)
+    core2.on_detections(0.0, head, 0.0, 0.0)
     out = []
     for k in range(12):
         t = 0.04 * k
-        core2.on_odom(t, Pose(0.0, 0.0, 0.0), t)
-        out.append(core2.step(t))
+        core2.on_odom(t, Pose(0.0, 0.0, 0.0), t, t)
+        out.append(core2.step(t, t))
     assert out[-1].status == "stale_detections" and out[-1].command is TrackCommand.STOP
     assert core2.counters["stale_detections_periods"] >= 5
 
 
 def test_future_and_out_of_order_inputs_are_refused_and_counted() -> None:
     core = make_mpc()
-    assert not core.on_odom(5.0, Pose(0, 0, 0), now_s=1.0)
-    assert core.on_odom(1.0, Pose(0, 0, 0), 1.0)
-    assert not core.on_odom(0.5, Pose(0, 0, 0), 1.0)
-    assert core.on_detections(1.0, np.zeros((0, 2)), 1.0)
-    assert not core.on_detections(0.9, np.zeros((0, 2)), 1.0)
+    assert not core.on_odom(5.0, Pose(0, 0, 0), now_s=1.0, mono_s=1.0)
+    assert core.on_odom(1.0, Pose(0, 0, 0), 1.0, 1.0)
+    assert not core.on_odom(0.5, Pose(0, 0, 0), 1.0, 1.0)
+    assert core.on_detections(1.0, np.zeros((0, 2)), 1.0, 1.0)
+    assert not core.on_detections(0.9, np.zeros((0, 2)), 1.0, 1.0)
     assert core.rejected == {"odom_future_stamp": 1, "odom_out_of_order": 1,
                              "detections_out_of_order": 1}
     d = core.diagnostics("mpc_controller")
@@ -171,8 +171,8 @@ def test_future_and_out_of_order_inputs_are_refused_and_counted() -> None:
 
 def test_pose_at_detection_stamp_is_interpolated() -> None:
     core = make_mpc()
-    core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0)
-    core.on_odom(0.1, Pose(0.01, 0.02, 0.1), 0.1)
+    core.on_odom(0.0, Pose(0.0, 0.0, 0.0), 0.0, 0.0)
+    core.on_odom(0.1, Pose(0.01, 0.02, 0.1), 0.1, 0.1)
     p = core.pose_at(0.05)
     assert p is not None and np.allclose(p, (0.005, 0.01, 0.05))
     assert core.pose_at(10.0) is None  # far outside: "current pose" is used instead
@@ -181,11 +181,11 @@ def test_pose_at_detection_stamp_is_interpolated() -> None:
 def test_odometry_is_extrapolated_with_the_commands_sent() -> None:
     core = make_mpc()
     core._sent.append((0.0, TrackCommand.STRAIGHT))
-    core.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0)
+    core.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0, 1.0)
     p = core._current_pose(1.1)
     assert np.isclose(p.y, 1.0 + 0.06 * 0.1) and np.isclose(p.x, 0.0)
     off = make_mpc(**{"node.extrapolate_odom": False})
-    off.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0)
+    off.on_odom(1.0, Pose(0.0, 1.0, 0.0), 1.0, 1.0)
     assert off._current_pose(1.1) == Pose(0.0, 1.0, 0.0)
 
 
@@ -202,15 +202,15 @@ def test_live_parameter_change_is_refused_with_range_or_applied_between_steps() 
     assert table.check({"use_sim_time": True})[0]  # not ours: passes
     core = mpc_core.MpcCore(table.config)
     for k in range(3):
-        core.on_odom(0.04 * k, Pose(0.3, -1.35, 0.0), 0.04 * k)
-        core.on_detections(0.04 * k, np.array([[0.0, 1.1]]), 0.04 * k)
-        assert core.step(0.04 * k).reference.shape == (14, 2)
+        core.on_odom(0.04 * k, Pose(0.3, -1.35, 0.0), 0.04 * k, 0.04 * k)
+        core.on_detections(0.04 * k, np.array([[0.0, 1.1]]), 0.04 * k, 0.04 * k)
+        assert core.step(0.04 * k, 0.04 * k).reference.shape == (14, 2)
     ok, _, _ = table.check({"mpc.horizon_steps": 8, "mpc.switch_penalty": 0.5})
     assert ok
     core.set_config(table.commit({"mpc.horizon_steps": 8, "mpc.switch_penalty": 0.5}))
-    core.on_odom(0.12, Pose(0.3, -1.35, 0.0), 0.12)
-    core.on_detections(0.12, np.array([[0.0, 1.1]]), 0.12)
-    step = core.step(0.12)
+    core.on_odom(0.12, Pose(0.3, -1.35, 0.0), 0.12, 0.12)
+    core.on_detections(0.12, np.array([[0.0, 1.1]]), 0.12, 0.12)
+    step = core.step(0.12, 0.12)
     assert step.reference.shape == (9, 2) and core.counters["missed_periods"] == 0
     assert len(core.controller.tracker.tracks) >= 1  # the head map survived the change
 
@@ -225,7 +225,8 @@ def test_bridge_lifecycle_puts_stop_on_the_bus() -> None:
 
     channel = f"bridge-{uuid.uuid4().hex}"
     cfg = ParamTable(bridge_core.bridge_groups(), bridge_core.bridge_config_from_flat,
-                     {"bus.interface": "virtual", "bus.channel": channel}).config
+                     {"bus.interface": "virtual", "bus.channel": channel,
+                      "bridge.require_status": False}).config  # no ECU on this bus
     listener = can.Bus(interface="virtual", channel=channel)
     proto = HarvesterProtocol()
 

@@ -15,7 +15,16 @@ What goes on the bus (``Cmd_Mode`` says why):
 * STOP + E_STOP while the e-stop is latched, and after a reset until a command newer than the
   reset arrives;
 * STOP + BUS_RECOVERY tried once before a faulted bus is closed, and after reopening until a
-  command newer than the reopening arrives.
+  command newer than the reopening arrives;
+* STOP + STATUS_LOST (with ``require_status``, the default) before the first valid TRACK_STATUS
+  and whenever none arrived within ``status_timeout_s`` (the ECU cannot be heard, so it may not
+  hear us either), then until a command newer than the status's return arrives;
+* STOP + TRACK_FAULT, latched, once the reported tracks differed from the frames for longer
+  than ``mismatch_tolerance_s`` (a stuck relay, a one-way link) or the ECU reports
+  RELAY_FAULT; only ``reset_faults`` clears it, refused while the cause is still present, then
+  driving resumes with a command newer than the reset;
+* STOP + WATCHDOG after ``require_fresh_command`` (a jump of the ROS clock seen by the node)
+  until a command newer than that call arrives.
 
 Frames go out every ``period_s`` (on a fixed grid, no drift) and at once when the frame's
 content changes; each frame gets the next alive counter and its CRC.
@@ -62,7 +71,7 @@ from .protocol import (
     fault_names,
 )
 from .throttle import ThrottledLog
-from .watchdog import CommandWatchdog, EStopLatch
+from .watchdog import CommandWatchdog, EStopLatch, FaultLatch
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +116,10 @@ class CanBridge:
 
     def __init__(self, config: BridgeConfig | None = None, bus: BusManager | None = None,
                  protocol: HarvesterProtocol | None = None,
-                 bus_factory: BusFactory | None = None) -> None:
+                 bus_factory: BusFactory | None = None,
+                 estop: EStopLatch | None = None) -> None:
+        """``estop``: a latch owned by the caller, so that the e-stop state outlives this bridge
+        (the node keeps one across lifecycle transitions); a new one if None."""
         # every value re-checked here too: a config built in code is refused like a bad file
         self.config = (config or BridgeConfig()).validated("CanBridge")
         p = self.config.bridge
@@ -116,7 +128,8 @@ class CanBridge:
         self.bus = bus or BusManager(self.config.bus, bus_factory, p.log_throttle_s)
         self.log = ThrottledLog(log, p.log_throttle_s)
         self.watchdog = CommandWatchdog(p.command_timeout_s)
-        self.estop = EStopLatch()
+        self.estop = estop if estop is not None else EStopLatch()
+        self.track_fault = FaultLatch()
         self._status_check = CounterCheck(p.max_counter_delta)
 
         self.requested: TrackCommand | None = None  # last accepted command
@@ -198,10 +211,27 @@ class CanBridge:
         was = self.estop.latched
         ok = self.estop.reset(now_s)
         if ok and was:
-            self._drive_after_s = now_s
-            self._hold_mode = Mode.E_STOP
+            self.require_fresh_command(now_s, Mode.E_STOP)
         self.tick(now_s)
         return ok
+
+    def reset_faults(self, now_s: float) -> bool:
+        """Clear a latched track fault; refused (False) while the tracks still differ from the
+        frames or the ECU still reports RELAY_FAULT. Driving resumes with the first command
+        received after the reset."""
+        was = self.track_fault.latched
+        ok = self.track_fault.reset(self.mismatch_active or self._ecu_relay_fault())
+        if ok and was:
+            self.require_fresh_command(now_s, Mode.TRACK_FAULT)
+        self.tick(now_s)
+        return ok
+
+    def require_fresh_command(self, now_s: float, mode: Mode = Mode.WATCHDOG) -> None:
+        """STOP (with ``mode``) until a command received after ``now_s`` arrives, e.g. after a
+        jump of the ROS clock, when commands already queued may be from the old timeline."""
+        self._drive_after_s = now_s
+        self._hold_mode = mode
+        self.tick(now_s)
 
     # ------------------------------------------------------------------ stepping
     def tick(self, now_s: float) -> None:
@@ -263,8 +293,7 @@ class CanBridge:
         self._status_check.reset()
         self._next_cyclic_s = now_s  # send at once
         if self.bus.counters["opens"] > 1:
-            self._drive_after_s = now_s
-            self._hold_mode = Mode.BUS_RECOVERY
+            self._drive_after_s, self._hold_mode = now_s, Mode.BUS_RECOVERY
 
     def _on_down(self, now_s: float) -> None:
         self._was_up = False
@@ -276,8 +305,12 @@ class CanBridge:
             return TrackCommand.STOP, Mode.BUS_RECOVERY
         if self.estop.latched:
             return TrackCommand.STOP, Mode.E_STOP
+        if self.track_fault.latched:
+            return TrackCommand.STOP, Mode.TRACK_FAULT
         if self.requested is None:
             return TrackCommand.STOP, Mode.NO_COMMAND
+        if self.params.require_status and not self._status_ok():
+            return TrackCommand.STOP, Mode.STATUS_LOST
         if self.watchdog.expired(now_s):
             return TrackCommand.STOP, Mode.WATCHDOG
         if (self._drive_after_s is not None and self.requested_at_s is not None
@@ -364,25 +397,53 @@ class CanBridge:
         stale = ref is None or now_s - ref >= timeout
         if stale and not self._status_stale:
             self.status_stale_events += 1
-            self.log.report("status_stale", now_s, f"no valid TRACK_STATUS for {timeout} s")
+            self.log.report("status_stale", now_s, f"no valid TRACK_STATUS for {timeout} s"
+                            + ("; sending STOP" if self.params.require_status else ""))
+        if (self._status_stale and not stale and self.params.require_status
+                and self.status_stale_events > 0):
+            # the ECU is heard again: drive only on a command received from now on
+            self._drive_after_s, self._hold_mode = now_s, Mode.STATUS_LOST
         self._status_stale = stale
-        if stale or self.status is None:
+        if not stale and self._ecu_relay_fault():
+            self._trip_fault(now_s, "ECU reports RELAY_FAULT")
+        # compare with what the last frame on the bus asked for: while the bus is down the ECU
+        # has been told nothing new (its own watchdog opens the relays)
+        sent = self._last_sent.command if self._last_sent is not None else None
+        if stale or self.status is None or sent is None or not self.bus.up:
             self.mismatch_since_s = None
             self.mismatch_active = False
             return
-        if self.status.tracks != self.output:
+        if self.status.tracks != sent:
             if self.mismatch_since_s is None:
                 self.mismatch_since_s = now_s
             if now_s - self.mismatch_since_s > self.params.mismatch_tolerance_s:
                 if not self.mismatch_active:
                     self.mismatch_events += 1
                     self.log.report("track_mismatch", now_s,
-                                    f"commanded {self.output.name}, ECU reports "
+                                    f"commanded {sent.name}, ECU reports "
                                     f"{self.status.tracks.name}", logging.ERROR)
                 self.mismatch_active = True
+                self._trip_fault(now_s, f"tracks {self.status.tracks.name} while commanded "
+                                        f"{sent.name} for more than "
+                                        f"{self.params.mismatch_tolerance_s} s")
         else:
             self.mismatch_since_s = None
             self.mismatch_active = False
+
+    def _status_ok(self) -> bool:
+        """A valid TRACK_STATUS arrived within ``status_timeout_s``."""
+        return self.status is not None and not self._status_stale
+
+    def _ecu_relay_fault(self) -> bool:
+        return self._status_ok() and self.status is not None and \
+            self.status.state == EcuState.RELAY_FAULT
+
+    def _trip_fault(self, now_s: float, reason: str) -> None:
+        if self.track_fault.trip(reason):
+            self.log.report("track_fault", now_s, f"track fault latched ({reason}): STOP until "
+                            "faults are reset", logging.ERROR)
+            self._update_output(now_s)
+            self._send_due(now_s)
 
     # ------------------------------------------------------------------ outputs
     @property
@@ -407,6 +468,8 @@ class CanBridge:
         problems_warn: list[str] = []
         if not self.bus.up:
             problems_error.append("bus down")
+        if self.track_fault.latched:
+            problems_error.append(f"track fault latched: {self.track_fault.reason}")
         if self.mismatch_active:
             problems_error.append("tracks differ from command")
         st = self.status
@@ -417,7 +480,8 @@ class CanBridge:
         if self.mode == Mode.WATCHDOG:
             problems_warn.append("command stale (watchdog)")
         if self._status_stale:
-            problems_warn.append("status stale")
+            problems_warn.append("status stale" + (" (STOP)" if self.params.require_status
+                                                   else ""))
         if self.bus.error_passive:
             problems_warn.append("bus error-passive")
         if st is not None and not self._status_stale and st.state == EcuState.WATCHDOG_STOP:
@@ -448,6 +512,10 @@ class CanBridge:
             "ecu_faults": fault_names(st.faults) if st is not None else "",
             "ecu_rejected_frames": st.rejected_frames if st is not None else 0,
             "mismatch_active": self.mismatch_active,
+            "track_fault_latched": self.track_fault.latched,
+            "track_fault_reason": self.track_fault.reason,
+            "track_fault_trips": self.track_fault.trips,
+            "track_fault_resets_refused": self.track_fault.refused_resets,
             "mismatch_events": self.mismatch_events,
             "rx_rejected": sum(self.rx_rejected.values()),
             "foreign_command_frames": self.foreign_command_frames,

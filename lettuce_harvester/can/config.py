@@ -75,7 +75,11 @@ class BridgeParams:
     status_timeout_s: float = param(0.25, "no valid TRACK_STATUS for this long -> status stale, "
                                     "seconds", lo=0.01, hi=10.0)
     mismatch_tolerance_s: float = param(0.2, "commanded and reported tracks may differ this long "
-                                        "before a mismatch is reported, seconds", lo=0.0, hi=10.0)
+                                        "before a track fault latches STOP (until faults "
+                                        "reset), seconds", lo=0.0, hi=10.0)
+    require_status: bool = param(True, "DRIVE only while a valid TRACK_STATUS arrived within "
+                                 "status_timeout_s (STOP, mode STATUS_LOST, otherwise); false "
+                                 "only on a bench without an actuator ECU")
     min_dwell_s: float = param(0.0, "minimum time between two changes of the driven command "
                                "(relay protection; STOP is never delayed), 0 = off, seconds",
                                lo=0.0, hi=10.0)

@@ -44,6 +44,8 @@ class Mode(enum.IntEnum):
     WATCHDOG = 2  # the controller's command is stale
     E_STOP = 3  # e-stop latched
     BUS_RECOVERY = 4  # bus fault: stop sent before closing / after reopening
+    STATUS_LOST = 5  # no valid TRACK_STATUS: the ECU cannot be heard
+    TRACK_FAULT = 6  # latched: the tracks did not follow the command (until faults reset)
 
 
 class EcuState(enum.IntEnum):

@@ -1,4 +1,5 @@
-"""Command freshness watchdog and the latched e-stop, both on an injected clock (seconds)."""
+"""Command freshness watchdog, the latched e-stop and the latched track fault, all on an injected
+clock (seconds)."""
 
 from __future__ import annotations
 
@@ -74,4 +75,37 @@ class EStopLatch:
             self.resets += 1
             self.latched = False
             self.reset_at_s = now_s
+        return True
+
+
+class FaultLatch:
+    """A fault that stays latched until ``reset``, refused while its cause is still present.
+
+    ``trip(reason)`` latches (the first reason is kept until reset); ``reset(cause_present)``
+    clears it only when the owner says the cause is gone.
+    """
+
+    def __init__(self) -> None:
+        self.latched = False
+        self.reason = ""
+        self.trips = 0
+        self.resets = 0
+        self.refused_resets = 0
+
+    def trip(self, reason: str) -> bool:
+        """Latch with ``reason``; True if this call latched it (it was clear)."""
+        if self.latched:
+            return False
+        self.latched, self.reason = True, reason
+        self.trips += 1
+        return True
+
+    def reset(self, cause_present: bool) -> bool:
+        """Clear the latch; refused (False) while ``cause_present``."""
+        if cause_present:
+            self.refused_resets += 1
+            return False
+        if self.latched:
+            self.resets += 1
+            self.latched, self.reason = False, ""
         return True

@@ -12,15 +12,24 @@ activates it at start-up, so no lifecycle manager is needed):
   (receive TRACK_STATUS, watchdog, cyclic TRACK_CMD every ``bridge.period_s``);
 * deactivate: STOP goes on the bus at once, then forwarding and ticking stop (the ECU's own
   watchdog keeps the relays open);
-* cleanup / shutdown / error: a final STOP frame, the bus is closed. Leaving the process
-  (Ctrl-C, ``ros2 lifecycle set ... shutdown``) always ends with STOP on the bus.
+* cleanup / shutdown / error: a final STOP frame, the bus is closed. ``shutdown`` also ends the
+  process (exit 0). Leaving the process on any path (Ctrl-C, SIGTERM, lifecycle shutdown, an
+  exception in a callback) ends with STOP on the bus (``ros_common.run``).
 
 Topics: subscribes ``track_command`` (std_msgs/Int8, reliable depth 10), ``e_stop``
-(std_msgs/Bool: true latches STOP at once, in every configured state), ``e_stop/reset``
-(std_msgs/Empty: clears a latched e-stop once the input is false; driving resumes with the
-next fresh command); publishes ``tracks/state`` (std_msgs/Int8: the TrackCommand the ECU
-reports its relays are in, -1 while the status is stale) every ``node.state_period_s`` while
-active, and ``diagnostics`` (CAN counters, watchdog state, lifecycle state).
+(std_msgs/Bool, reliable + transient local depth 1, so a bridge that starts late gets the
+button's current state: true latches STOP at once, in every lifecycle state, and the latch
+survives every transition; a publisher whose QoS this subscription cannot match latches it
+too), ``e_stop/reset`` (std_msgs/Empty: clears a latched e-stop once the input is false;
+driving resumes with the next fresh command), ``faults/reset`` (std_msgs/Empty: clears a
+latched track fault once the tracks agree with the command again); publishes ``tracks/state``
+(std_msgs/Int8: the TrackCommand the ECU reports its relays are in, -1 while the status is
+stale) every ``node.state_period_s`` while active, and ``diagnostics`` (CAN counters, watchdog
+state, lifecycle state).
+
+Time: the bridge core runs on the monotonic clock (watchdog, status timeout, cyclic frames), so
+sim time or a stepped system clock cannot stretch its timeouts; a jump of ROS time (rclpy's
+jump callback, or seen between ticks) holds STOP until a command received after the jump.
 ``bus.*`` / ``bridge.*`` changes are validated at once and take effect at the next configure;
 ``node.state_period_s`` applies at once, a new ``node.tick_period_s`` /
 ``node.diagnostics_period_s`` re-creates its timer at once; ``node.autostart`` is read-only.
@@ -31,14 +40,29 @@ from __future__ import annotations
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
 from std_msgs.msg import Bool, Empty, Int8
 
 from . import conversions as cv
 from .bridge_core import BridgeCore, BridgeNodeConfig, bridge_config_from_flat, bridge_groups
 from .node_params import BRIDGE_READ_ONLY, ParamTable
-from .ros_common import COMMAND_QOS, DEFAULT_QOS, RclpyFactory, now_s, run
+from .ros_common import (
+    COMMAND_QOS,
+    DEFAULT_QOS,
+    E_STOP_QOS,
+    RclpyFactory,
+    mono_s,
+    now_s,
+    run,
+    steady_clock,
+    watch_clock_jumps,
+)
 from .ros_params import NodeParameters
+
+AUTOSTART_RETRY_S = 1.0
+"""With ``node.autostart``, a failed configure (bus not there yet) is retried this often, s."""
 
 NODE_NAME = "can_bridge"
 
@@ -56,8 +80,16 @@ class CanBridgeNode(LifecycleNode):
         self.state_pub = self.create_publisher(Int8, "tracks/state", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
         self.create_subscription(Int8, "track_command", self._on_command, COMMAND_QOS)
-        self.create_subscription(Bool, "e_stop", self._on_e_stop, COMMAND_QOS)
+        self.finished = Future()  # done after a lifecycle shutdown: the process exits
+        self.create_subscription(
+            Bool, "e_stop", self._on_e_stop, E_STOP_QOS,
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=self._on_e_stop_incompatible))
         self.create_subscription(Empty, "e_stop/reset", self._on_e_stop_reset, COMMAND_QOS)
+        self.create_subscription(Empty, "faults/reset", self._on_faults_reset, COMMAND_QOS)
+        self._jump_handle = watch_clock_jumps(self, config.node.clock_jump_s,
+                                              self._on_clock_jump)
+        self._retry_timer: Any = None
         self._tick_period_s = config.node.tick_period_s
         self._tick_timer = self.create_timer(self._tick_period_s, self._on_tick)
         self._last_state_s: float | None = None
@@ -81,7 +113,7 @@ class CanBridgeNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         # BridgeCore.configure turns any exception into False with the reason in last_error:
         # an exception escaping here would be swallowed by rclpy (ERROR, nothing logged).
-        if not self.core.configure(now_s(self)):
+        if not self.core.configure(mono_s()):
             self.get_logger().error(self.core.last_error)
             return TransitionCallbackReturn.FAILURE
         bus = self.core.config.bridge.bus
@@ -89,68 +121,86 @@ class CanBridgeNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if not self.core.activate(now_s(self)):
+        if not self.core.activate(mono_s()):
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info("active: forwarding track_command to the bus")
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.core.deactivate(now_s(self))
+        self.core.deactivate(mono_s())
         self.get_logger().info("inactive: STOP sent, no longer forwarding commands")
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.core.cleanup(now_s(self))
+        self.core.cleanup(mono_s())
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.core.cleanup(now_s(self))
+        self.core.cleanup(mono_s())
+        self.get_logger().info("shutdown: STOP sent, bus closed; exiting")
+        if not self.finished.done():
+            self.finished.set_result(True)
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.core.cleanup(now_s(self))
+        self.core.cleanup(mono_s())
         return TransitionCallbackReturn.SUCCESS
 
     def stop_on_exit(self) -> None:
         """STOP on the bus and close it (process exit; works after rclpy shut down too)."""
-        try:
-            t = now_s(self)
-        except Exception:
-            import time
-
-            t = time.monotonic()
-        self.core.cleanup(t)
+        self.core.cleanup(mono_s())
 
     # -- inputs ----------------------------------------------------------------------------
     def _on_command(self, msg: Int8) -> None:
         if self.core.state != "active":
-            self.core.on_command(int(msg.data), now_s(self))  # ignored, counted
+            self.core.on_command(int(msg.data), mono_s())  # ignored, counted
             return
-        if not self.core.on_command(int(msg.data), now_s(self)):
+        if not self.core.on_command(int(msg.data), mono_s()):
             self.get_logger().warning(f"refused track_command {int(msg.data)} (expected 0 STOP, "
                                       "1 LEFT, 2 STRAIGHT, 3 RIGHT)", throttle_duration_sec=5.0)
 
     def _on_e_stop(self, msg: Bool) -> None:
-        if self.core.bridge is None:
-            self.core.reject("e_stop_unconfigured")
-            return
-        self.core.on_e_stop(bool(msg.data), now_s(self))
+        self.core.on_e_stop(bool(msg.data), mono_s())
         if msg.data:
-            self.get_logger().warning("e-stop: STOP latched", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"e-stop: STOP latched ({self.core.state})",
+                                      throttle_duration_sec=1.0)
+
+    def _on_e_stop_incompatible(self, event: Any) -> None:
+        self.core.on_e_stop_unheard(mono_s())
+        self.get_logger().error(
+            "e_stop has a publisher with an incompatible QoS (it must be reliable + transient "
+            "local): its presses cannot be heard, e-stop latched")
 
     def _on_e_stop_reset(self, msg: Empty) -> None:
-        if self.core.on_e_stop_reset(now_s(self)):
+        if self.core.on_e_stop_reset(mono_s()):
             self.get_logger().info("e-stop reset: driving resumes with the next command")
         else:
-            self.get_logger().warning("e-stop reset refused (input still active or not "
-                                      "configured)", throttle_duration_sec=1.0)
+            self.get_logger().warning("e-stop reset refused: the e-stop input is still active",
+                                      throttle_duration_sec=1.0)
+
+    def _on_faults_reset(self, msg: Empty) -> None:
+        if self.core.on_faults_reset(mono_s()):
+            self.get_logger().info("faults reset: driving resumes with the next command")
+        else:
+            self.get_logger().warning("faults reset refused: the tracks still differ from the "
+                                      "command, or the bridge is not configured",
+                                      throttle_duration_sec=1.0)
+
+    def _on_clock_jump(self, now: float, mono: float) -> None:
+        self.core.on_clock_jump(mono, now)
+        self.get_logger().warning(f"ROS time jumped (now {now:.3f} s): STOP until a command "
+                                  "received after the jump")
 
     # -- timers ----------------------------------------------------------------------------
     def _on_tick(self) -> None:
         if self.core.state != "active":
             return
         t = now_s(self)
-        state = self.core.tick(t)
+        jumps = self.core.counters["clock_jumps"]
+        state = self.core.tick(mono_s(), t)
+        if self.core.counters["clock_jumps"] != jumps:
+            self.get_logger().warning("ROS time jumped: STOP until a command received after "
+                                      "the jump")
         period = self.core.config.node.state_period_s
         if self._last_state_s is None or t - self._last_state_s >= period or t < \
                 self._last_state_s:
@@ -171,18 +221,36 @@ def _label(ret: Any) -> str:
 
 
 def _autostart(node: CanBridgeNode) -> None:
+    """Configure and activate (``node.autostart``); a configure that fails because the bus is
+    not there yet is retried every AUTOSTART_RETRY_S on the steady clock."""
     if not node.core.config.node.autostart:
         node.get_logger().info("unconfigured: waiting for lifecycle transitions")
         return
+    if _try_autostart(node):
+        return
+
+    def retry() -> None:
+        if node.core.state != "unconfigured" or _try_autostart(node):
+            node.destroy_timer(node._retry_timer)
+            node._retry_timer = None
+
+    node._retry_timer = node.create_timer(AUTOSTART_RETRY_S, retry, clock=steady_clock())
+
+
+def _try_autostart(node: CanBridgeNode) -> bool:
+    """One configure + activate; True when active (or no longer to be retried)."""
     ret = node.trigger_configure()
     if ret != TransitionCallbackReturn.SUCCESS:
         node.get_logger().error(f"autostart: configure returned {_label(ret)}; staying "
-                                f"unconfigured ({node.core.last_error or 'no reason given'})")
-        return
+                                f"unconfigured ({node.core.last_error or 'no reason given'}), "
+                                f"retrying every {AUTOSTART_RETRY_S:g} s",
+                                throttle_duration_sec=10.0)
+        return False
     ret = node.trigger_activate()
     if ret != TransitionCallbackReturn.SUCCESS:
         node.get_logger().error(f"autostart: activate returned {_label(ret)}; staying "
                                 "inactive")
+    return True
 
 
 def main(args: list[str] | None = None) -> None:

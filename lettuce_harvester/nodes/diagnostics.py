@@ -110,11 +110,13 @@ def bridge_status(node_name: str, diag: Mapping[str, Any], lifecycle_state: str,
 
 
 def unconfigured_bridge_status(node_name: str, lifecycle_state: str,
-                               last_error: str) -> DiagStatus:
+                               last_error: str, e_stop_latched: bool = False) -> DiagStatus:
     """The CAN bridge before configure (or after a failed one)."""
-    return DiagStatus(f"{node_name}: CAN bridge", ERROR if last_error else WARN,
-                      last_error or f"{lifecycle_state}: bus closed", "can",
-                      {"lifecycle_state": lifecycle_state})
+    message = last_error or f"{lifecycle_state}: bus closed"
+    if e_stop_latched:
+        message += "; e-stop latched"
+    return DiagStatus(f"{node_name}: CAN bridge", ERROR if last_error else WARN, message, "can",
+                      {"lifecycle_state": lifecycle_state, "e_stop_latched": e_stop_latched})
 
 
 def camera_status(node_name: str, counters: Mapping[str, Any], bad_input: Mapping[str, int],

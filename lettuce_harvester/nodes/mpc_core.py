@@ -21,6 +21,7 @@ from ..control.geometry import Pose
 from ..control.kinematics import advance
 from ..params import build
 from . import diagnostics as diag
+from .clock_watch import ClockWatch
 from .node_params import (
     MpcNodeParams,
 )
@@ -67,13 +68,23 @@ class MpcStep:
 class MpcCore:
     """The controller with its input buffers and stale-input rules.
 
-    Defined behaviour (documented in docs/ros_interface.md):
+    Two clocks, both in seconds: ``now_s`` is ROS time (``/clock`` with use_sim_time), only
+    compared with message stamps; ``mono_s`` is a monotonic clock (``time.monotonic()``), used
+    for every "how long since I last received" question, so that no jump of ROS time can keep
+    an input fresh. Defined behaviour (documented in docs/ros_interface.md):
 
     * no odometry yet, or no detections message yet -> STOP, status ``waiting``;
-    * newest odometry older than ``node.odom_timeout_s`` -> STOP, ``stale_odom``;
-    * no detections message for ``node.detections_timeout_s`` (camera or detector down) ->
-      STOP, ``stale_detections``. An *empty* detections message is fresh: the controller's own
-      rule applies (follow the fitted row, STOP after ``mpc.max_blind_distance_m``);
+    * no odometry received for ``node.odom_timeout_s`` (monotonic), or the newest odometry
+      stamped more than that before ``now_s`` -> STOP, ``stale_odom``;
+    * no detections message received for ``node.detections_timeout_s`` (monotonic; camera or
+      detector down) -> STOP, ``stale_detections``. An *empty* detections message is fresh: the
+      controller's own rule applies (follow the fitted row, STOP after
+      ``mpc.max_blind_distance_m``);
+    * a jump of ROS time (``ClockWatch``: back by more than 1 ms, or ahead of the monotonic
+      clock by more than ``node.clock_jump_s``; or ``on_clock_jump`` from rclpy's jump
+      callback) -> STOP, ``clock_jump``, until odometry and detections stamped at or after the
+      jump have arrived. Everything learnt on the old timeline (odometry, frame, head map,
+      command history) is dropped; inputs stamped before the jump are refused and counted;
     * otherwise ``RowController.step`` with the pose extrapolated to the control time and the
       newest frame's heads (with the pose at the frame's stamp, interpolated from odometry);
       a frame superseded before a step is counted (``superseded_frames``), never replayed.
@@ -85,22 +96,30 @@ class MpcCore:
 
     def __init__(self, config: MpcNodeConfig) -> None:
         self.config = config
-        self.controller = make_controller(config.controller, keep_solve_times=False)
-        self._odom: deque[tuple[float, Pose]] = deque(maxlen=400)
-        self._frame: Detections | None = None
-        self._last_frame_stamp: float | None = None
-        self._last_frame_rx: float | None = None
-        self._sent: deque[tuple[float, TrackCommand]] = deque(maxlen=256)
-        self._last_step_s: float | None = None
-        self.last: MpcStep | None = None
         self.rejected: dict[str, int] = {}
         self.counters: dict[str, int] = {
             "frames": 0, "superseded_frames": 0, "stale_odom_periods": 0,
             "stale_detections_periods": 0, "waiting_periods": 0, "missed_periods": 0,
-            "overruns": 0, "param_updates": 0}
+            "overruns": 0, "param_updates": 0, "clock_jumps": 0, "clock_jump_periods": 0}
         self.step_times = diag.TimeWindow()
         self.solve_times = diag.TimeWindow()
         self._problems_reported = 0
+        self.last: MpcStep | None = None
+        self.clock = ClockWatch(config.node.clock_jump_s)
+        self.jump_at_s: float | None = None  # ROS time of the last jump
+        self._after_jump = False  # STOP (clock_jump) until inputs stamped after it arrive
+        self._forget()
+
+    def _forget(self) -> None:
+        """Drop every input and the controller's state (start, or a jump of ROS time)."""
+        self.controller = make_controller(self.config.controller, keep_solve_times=False)
+        self._odom: deque[tuple[float, Pose]] = deque(maxlen=400)
+        self._odom_rx_mono: float | None = None
+        self._frame: Detections | None = None
+        self._last_frame_stamp: float | None = None
+        self._last_frame_rx_mono: float | None = None
+        self._sent: deque[tuple[float, TrackCommand]] = deque(maxlen=256)
+        self._last_step_s: float | None = None
 
     # -- parameters ------------------------------------------------------------------------
     def set_config(self, config: MpcNodeConfig) -> None:
@@ -109,29 +128,59 @@ class MpcCore:
         self.controller.set_params(mpc=c.mpc, vehicle=c.vehicle, window=c.window)
         self.controller.tracker.params = c.tracking
         self.controller.gate.params = c.row_gate
+        self.clock.forward_s = config.node.clock_jump_s
         self.config = config
         self.counters["param_updates"] += 1
+
+    # -- time ------------------------------------------------------------------------------
+    def on_clock_jump(self, now_s: float, mono_s: float) -> None:
+        """ROS time jumped (rclpy's jump callback, or detected here): STOP until odometry and
+        detections stamped at or after ``now_s`` (the new timeline) arrive."""
+        self.clock.rebase(now_s, mono_s)
+        self.counters["clock_jumps"] += 1
+        self.jump_at_s = now_s
+        self._after_jump = True
+        self._forget()
+
+    def _watch_clock(self, now_s: float, mono_s: float) -> None:
+        if self.clock.observe(now_s, mono_s) is not None:
+            self.on_clock_jump(now_s, mono_s)
+
+    def _before_jump(self, stamp_s: float) -> bool:
+        return self.jump_at_s is not None and stamp_s < self.jump_at_s
 
     # -- inputs ----------------------------------------------------------------------------
     def reject(self, reason: str) -> None:
         """Count a refused input (conversion errors included)."""
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
-    def on_odom(self, stamp_s: float, pose: Pose, now_s: float) -> bool:
-        """An odometry pose (core field frame); False if refused."""
+    def on_odom(self, stamp_s: float, pose: Pose, now_s: float, mono_s: float) -> bool:
+        """An odometry pose (core field frame) received at ``now_s`` / ``mono_s``; False if
+        refused."""
+        self._watch_clock(now_s, mono_s)
         if stamp_s > now_s + self.config.node.max_future_s:
             self.reject("odom_future_stamp")
+            return False
+        if self._before_jump(stamp_s):
+            self.reject("odom_before_clock_jump")
             return False
         if self._odom and stamp_s < self._odom[-1][0]:
             self.reject("odom_out_of_order")
             return False
         self._odom.append((stamp_s, pose))
+        self._odom_rx_mono = mono_s
         return True
 
-    def on_detections(self, stamp_s: float, points: np.ndarray, now_s: float) -> bool:
-        """One frame's head centres (core vehicle frame); False if refused."""
+    def on_detections(self, stamp_s: float, points: np.ndarray, now_s: float,
+                      mono_s: float) -> bool:
+        """One frame's head centres (core vehicle frame) received at ``now_s`` / ``mono_s``;
+        False if refused."""
+        self._watch_clock(now_s, mono_s)
         if stamp_s > now_s + self.config.node.max_future_s:
             self.reject("detections_future_stamp")
+            return False
+        if self._before_jump(stamp_s):
+            self.reject("detections_before_clock_jump")
             return False
         if self._last_frame_stamp is not None and stamp_s < self._last_frame_stamp:
             self.reject("detections_out_of_order")
@@ -142,7 +191,7 @@ class MpcCore:
         self._frame = Detections(stamp_s, np.asarray(points, dtype=float).reshape(-1, 2),
                                  self.pose_at(stamp_s))
         self._last_frame_stamp = stamp_s
-        self._last_frame_rx = now_s
+        self._last_frame_rx_mono = mono_s
         return True
 
     def pose_at(self, t_s: float) -> Pose | None:
@@ -184,22 +233,30 @@ class MpcCore:
         return advance(pose, cmd, age, geo.track_gauge_m, geo.v_on_mps)
 
     # -- the control period ----------------------------------------------------------------
-    def step(self, now_s: float) -> MpcStep:
-        """Decide the command for the period starting at ``now_s``."""
+    def step(self, now_s: float, mono_s: float) -> MpcStep:
+        """Decide the command for the period starting at ROS time ``now_s`` (``mono_s`` on the
+        monotonic clock)."""
         wall0 = time.perf_counter()
+        self._watch_clock(now_s, mono_s)
         period = self.config.controller.mpc.control_period_s
         if self._last_step_s is not None and now_s - self._last_step_s > 1.5 * period:
             self.counters["missed_periods"] += round((now_s - self._last_step_s)
                                                          / period) - 1
         self._last_step_s = now_s
         node = self.config.node
-        if not self._odom or self._last_frame_rx is None:
+        if self._after_jump and self._odom and self._last_frame_rx_mono is not None:
+            self._after_jump = False  # both inputs stamped on the new timeline
+        if self._after_jump:
+            self.counters["clock_jump_periods"] += 1
+            out = MpcStep(now_s, TrackCommand.STOP, "clock_jump", None)
+        elif not self._odom or self._last_frame_rx_mono is None:
             self.counters["waiting_periods"] += 1
             out = MpcStep(now_s, TrackCommand.STOP, "waiting", None)
-        elif now_s - self._odom[-1][0] > node.odom_timeout_s:
+        elif (mono_s - (self._odom_rx_mono or 0.0) > node.odom_timeout_s
+              or now_s - self._odom[-1][0] > node.odom_timeout_s):
             self.counters["stale_odom_periods"] += 1
             out = MpcStep(now_s, TrackCommand.STOP, "stale_odom", None)
-        elif now_s - self._last_frame_rx > node.detections_timeout_s:
+        elif mono_s - self._last_frame_rx_mono > node.detections_timeout_s:
             self.counters["stale_detections_periods"] += 1
             out = MpcStep(now_s, TrackCommand.STOP, "stale_detections", None)
         else:

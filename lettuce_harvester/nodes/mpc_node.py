@@ -31,7 +31,16 @@ from std_msgs.msg import Int8
 from . import conversions as cv
 from .mpc_core import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
 from .node_params import MPC_READ_ONLY, ParamTable
-from .ros_common import COMMAND_QOS, DEFAULT_QOS, SENSOR_QOS, RclpyFactory, now_s, run
+from .ros_common import (
+    COMMAND_QOS,
+    DEFAULT_QOS,
+    SENSOR_QOS,
+    RclpyFactory,
+    mono_s,
+    now_s,
+    run,
+    watch_clock_jumps,
+)
 from .ros_params import NodeParameters
 
 NODE_NAME = "mpc_controller"
@@ -60,6 +69,9 @@ class MpcControllerNode(Node):
         self._timer = self.create_timer(self._period_s, self._on_timer)
         self._diag_period_s = config.node.diagnostics_period_s
         self._diag_timer = self.create_timer(self._diag_period_s, self._on_diagnostics)
+        self._jumps_logged = 0
+        self._jump_handle = watch_clock_jumps(self, config.node.clock_jump_s,
+                                              self._on_clock_jump)
         self.get_logger().info(
             f"controlling every {self._period_s * 1e3:.0f} ms "
             f"({config.controller.mpc.policy}/{config.controller.mpc.solver}); STOP until "
@@ -94,7 +106,7 @@ class MpcControllerNode(Node):
             self.get_logger().warning(f"dropped lettuce/detections: {exc}",
                                       throttle_duration_sec=self._throttle_s)
             return
-        if not self.core.on_detections(stamp, pts, now_s(self)):
+        if not self.core.on_detections(stamp, pts, now_s(self), mono_s()):
             self.get_logger().warning("dropped lettuce/detections: stamped in the future or "
                                       "out of order (check the clocks / use_sim_time)",
                                       throttle_duration_sec=self._throttle_s)
@@ -107,17 +119,24 @@ class MpcControllerNode(Node):
             self.get_logger().warning(f"dropped odom: {exc}",
                                       throttle_duration_sec=self._throttle_s)
             return
-        if not self.core.on_odom(stamp, pose, now_s(self)):
+        if not self.core.on_odom(stamp, pose, now_s(self), mono_s()):
             self.get_logger().warning("dropped odom: stamped in the future or out of order "
                                       "(check the clocks / use_sim_time)",
                                       throttle_duration_sec=self._throttle_s)
 
+    def _on_clock_jump(self, now: float, mono: float) -> None:
+        self.core.on_clock_jump(now, mono)
+
     # -- outputs ---------------------------------------------------------------------------
     def _on_timer(self) -> None:
         self._apply_pending()
-        step = self.core.step(now_s(self))
+        step = self.core.step(now_s(self), mono_s())
+        if self.core.counters["clock_jumps"] != self._jumps_logged:  # from any callback
+            self._jumps_logged = self.core.counters["clock_jumps"]
+            self.get_logger().warning(f"ROS time jumped (now {step.t_s:.3f} s): STOP until "
+                                      "odometry and detections stamped after the jump arrive")
         self.cmd_pub.publish(cv.command_to_int8(self.factory, step.command))
-        if step.status.startswith("stale"):
+        if step.status.startswith("stale") or step.status == "clock_jump":
             self.get_logger().warning(f"{step.status}: sending STOP",
                                       throttle_duration_sec=self._throttle_s)
         if self.core.config.node.publish_paths and step.reference is not None:

@@ -56,6 +56,10 @@ class MpcNodeParams:
                                         "STOP (stale_detections), s", 0.01, 10.0)
     max_future_s: float = param(0.1, "inputs stamped further than this in the future are "
                                 "refused (clock mismatch), s", 0.0, 10.0)
+    clock_jump_s: float = param(1.0, "ROS time running ahead of the monotonic clock by more "
+                                "than this between two callbacks is a forward jump (any step "
+                                "back is a backward jump): STOP until inputs stamped after it "
+                                "arrive, s", 0.05, 60.0)
     extrapolate_odom: bool = param(True, "predict the odometry pose forward to the control "
                                    "time with the commands sent (nominal kinematics)")
     publish_paths: bool = param(True, "publish mpc/reference_path and mpc/predicted_path")
@@ -73,6 +77,10 @@ class BridgeNodeParams:
     tick_period_s: float = param(0.01, "period of the timer that ticks the bridge core "
                                  "(receive, watchdog, cyclic frames), s", 0.001, 1.0)
     state_period_s: float = param(0.04, "tracks/state publication period, s", 0.005, 10.0)
+    clock_jump_s: float = param(1.0, "ROS time running ahead of the monotonic clock by more "
+                                "than this between two ticks is a forward jump (any step back "
+                                "is a backward jump): STOP until a command received after it, s",
+                                0.05, 60.0)
     diagnostics_period_s: float = param(1.0, "diagnostics publication period, s", 0.05, 60.0)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import array
 import importlib
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -30,6 +31,7 @@ from rclpy.qos import (
 )
 
 from ..params import ParamError
+from .signals import StopSignals
 
 try:  # Iron and later
     from rclpy.clock_type import ClockType
@@ -42,6 +44,13 @@ SENSOR_QOS = qos_profile_sensor_data
 COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
 """track_command, e_stop, tracks/state: reliable, keep last 10."""
+
+E_STOP_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""e_stop: reliable, transient local, keep last 1: a bridge that starts (or restarts) after the
+button was pressed still gets its current state. Publishers must be reliable + transient local
+(``ros2 topic pub`` picks a compatible profile by itself)."""
 
 DEFAULT_QOS = QoSProfile(depth=10)
 """odom publisher, paths, diagnostics, /clock: reliable, volatile, keep last 10."""
@@ -81,6 +90,32 @@ def now_s(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
+def mono_s() -> float:
+    """The monotonic clock in seconds: every watchdog and "last received" age runs on it."""
+    return time.monotonic()
+
+
+def watch_clock_jumps(node: Node, forward_s: float,
+                      callback: Callable[[float, float], None]) -> Any:
+    """Call ``callback(now_s, mono_s)`` (ROS time after the jump, monotonic time) when the
+    node's clock jumps back by more than 1 ms, forward by more than ``forward_s``, or when ROS
+    time is switched on or off (``use_sim_time``); the handle must be kept alive.
+
+    rclpy fires these when ``/clock`` sets the time (sim time); a stepped system clock is seen
+    by the cores' own ``ClockWatch`` instead.
+    """
+    from rclpy.clock import JumpThreshold
+    from rclpy.duration import Duration
+
+    def on_jump(jump: Any) -> None:
+        callback(now_s(node), mono_s())
+
+    threshold = JumpThreshold(min_forward=Duration(nanoseconds=round(forward_s * 1e9)),
+                              min_backward=Duration(nanoseconds=-1_000_000),
+                              on_clock_change=True)
+    return node.get_clock().create_jump_callback(threshold, post_callback=on_jump)
+
+
 def steady_clock() -> Any:
     """A steady (monotonic) rclpy clock, for wall-time timers that ignore /clock."""
     from rclpy.clock import Clock
@@ -91,11 +126,17 @@ def steady_clock() -> Any:
 def run(make_node: Callable[[], Node], args: list[str] | None = None,
         before_spin: Callable[[Node], None] | None = None,
         on_exit: Callable[[Node], None] | None = None) -> None:
-    """The demo_nodes_py main pattern: init, node, spin, clean exit on Ctrl-C or shutdown.
+    """The demo_nodes_py main pattern, with an exit that cannot be interrupted.
 
-    ``before_spin`` runs after construction (e.g. lifecycle autostart); ``on_exit`` runs
-    before ``destroy_node`` in every case (e.g. put STOP on the CAN bus).
+    init, node, spin; ``before_spin`` runs after construction (e.g. lifecycle autostart);
+    ``on_exit`` runs before ``destroy_node`` on every way out (a signal, a lifecycle shutdown,
+    an exception from a callback), e.g. to put STOP on the CAN bus. SIGINT and SIGTERM only
+    end the spin (``signals.StopSignals``): repeated Ctrl-C cannot interrupt the cleanup, and
+    the process exits 0. A node with a ``finished`` future (``rclpy.task.Future``) also stops
+    when it is done (can_bridge after a lifecycle shutdown). Bad parameters exit 1 with the
+    reason; an exception from a callback is re-raised after the cleanup.
     """
+    stop = StopSignals().install()
     rclpy.init(args=args)
     node: Node | None = None
     failed = ""
@@ -103,7 +144,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
         node = make_node()
         if before_spin is not None:
             before_spin(node)
-        rclpy.spin(node)
+        finished = getattr(node, "finished", None)
+        if stop.requested:
+            pass  # Ctrl-C during start-up: straight to the cleanup
+        elif finished is not None:
+            rclpy.spin_until_future_complete(node, finished)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParamError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
@@ -111,8 +158,15 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
     finally:
         if node is not None:
             if on_exit is not None:
-                on_exit(node)
-            node.destroy_node()
+                try:
+                    on_exit(node)
+                except Exception as exc:  # report, and still destroy the node
+                    print(f"[ERROR] {node.get_name()}: exit action failed: {exc!r}",
+                          file=sys.stderr)
+            try:
+                node.destroy_node()
+            except Exception as exc:
+                print(f"[WARN] destroy_node failed: {exc!r}", file=sys.stderr)
         rclpy.try_shutdown()
     if failed:
         print(f"[FATAL] invalid parameters: {failed}", file=sys.stderr)

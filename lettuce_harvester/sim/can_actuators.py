@@ -100,6 +100,8 @@ class CanActuators:
         """Step bridge and ECU through every event up to and including ``t_s``."""
         if self.t_s is None:
             self.t_s = t_s
+            if not self.faults.bridge_dead:
+                self.bridge.tick(t_s)  # bus open before the ECU's first status frame
             self._step_at(t_s)
             return
         while True:

@@ -43,6 +43,7 @@ setup(
             "mpc_controller = lettuce_harvester.nodes.mpc_node:main",
             "can_bridge = lettuce_harvester.nodes.can_bridge_node:main",
             "sim_vehicle = lettuce_harvester.nodes.sim_vehicle_node:main",
+            "can_hub = lettuce_harvester.can.hub:main",
         ],
     },
 )

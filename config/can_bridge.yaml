@@ -4,8 +4,9 @@
 #   ip link set can0 up type can bitrate 500000 restart-ms 100).
 # The simulator (CanActuators) overrides bus with interface virtual and a private channel.
 # virtual buses only connect objects inside one process. For separate processes on one machine
-# without vcan use a loopback interface: udp_multicast (built into python-can, needs msgpack;
-# channel e.g. 239.74.163.2) or python-can-remote (interface remote); neither is installed here.
+# without vcan: interface remote, channel ws://127.0.0.1:54701/, through `ros2 run
+# lettuce_harvester can_hub` (python-can-remote on loopback; sim.launch.py starts it).
+# udp_multicast is refused: its frames go out through the LAN interface.
 can_bridge:
   ros__parameters:
     bus:

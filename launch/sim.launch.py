@@ -1,12 +1,13 @@
 """The whole loop on a simulated field: sim_vehicle -> camera_node -> mpc_controller ->
-can_bridge -> (CAN) -> the ECU emulator inside sim_vehicle.
+can_bridge -> (CAN, through can_hub) -> the ECU emulator inside sim_vehicle.
 
     ros2 launch lettuce_harvester sim.launch.py
     ros2 launch lettuce_harvester sim.launch.py field_file:=/path/field.yaml camera:=ideal
     ros2 launch lettuce_harvester sim.launch.py actuators:=direct      # no CAN in the loop
 
 The bridge and the emulated ECU run in different processes, so the default CAN bus is
-python-can's ``udp_multicast`` (needs the ``msgpack`` Python package, python3-msgpack);
+python-can-remote (``interface: remote``) through ``can_hub``, which this file starts on
+127.0.0.1 (it never listens beyond loopback, and no frame leaves the machine);
 ``can_interface:=socketcan can_channel:=vcan0`` uses a Linux vcan instead. Every node gets
 its component's params file, then config/nodes.yaml, then the launch arguments; parameters
 are read per node here (see lettuce_harvester/nodes/launch_support.py), so ``namespace:=``
@@ -16,12 +17,13 @@ keeps them.
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.substitutions import ExecutableInPackage
 
 from launch import LaunchDescription
-from lettuce_harvester.nodes.launch_support import as_bool, node_parameters
+from lettuce_harvester.nodes.launch_support import as_bool, hub_port, node_parameters
 
 PACKAGE = "lettuce_harvester"
 
@@ -41,8 +43,10 @@ ARGUMENTS = [
     ("scenario", "paper", "built-in row used when field_file is empty"),
     ("camera", "rendered", "rendered: images through camera_node; ideal: detections direct"),
     ("actuators", "virtual", "virtual: through can_bridge and the ECU emulator; direct"),
-    ("can_interface", "udp_multicast", "python-can interface shared by bridge and ECU"),
-    ("can_channel", "239.74.163.2", "python-can channel shared by bridge and ECU"),
+    ("can_interface", "remote", "python-can interface shared by bridge and ECU (remote: "
+     "through can_hub on loopback; socketcan: vcan0)"),
+    ("can_channel", "ws://127.0.0.1:54701/", "python-can channel shared by bridge and ECU "
+     "(remote: the can_hub URL, started here on its port)"),
     ("use_sim_time", "true", "sim_vehicle publishes /clock, the others follow it"),
     ("real_time_factor", "1.0", "simulated seconds per wall second (with use_sim_time)"),
     ("lockstep", "false", "pace the simulation to the controller (with use_sim_time)"),
@@ -67,6 +71,12 @@ def _setup(context, *args, **kwargs):
         ("can_bridge", [arg["can_params"], nodes_file], bus, sim_time),
     ]
     actions = []
+    port = hub_port(arg["can_interface"], arg["can_channel"])
+    if port is not None and arg["actuators"] == "virtual":
+        # not a ROS node: a plain process holding the shared bus on 127.0.0.1:<port>
+        actions.append(ExecuteProcess(
+            cmd=[ExecutableInPackage("can_hub", PACKAGE), "--port", str(port)],
+            name="can_hub", output="screen"))
     for name, files, overrides, use_sim_time in specs:
         params = node_parameters(name, files, overrides, use_sim_time)
         actions.append(Node(package=PACKAGE, executable=name, name=name, namespace=ns,

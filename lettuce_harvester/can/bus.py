@@ -10,6 +10,7 @@ on the caller's clock.
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -31,6 +32,20 @@ CAN_ERR_RESTARTED = 0x100
 CAN_ERR_CRTL_RX_PASSIVE = 0x10
 CAN_ERR_CRTL_TX_PASSIVE = 0x20
 CAN_ERR_CRTL_ACTIVE = 0x40
+
+
+SHUTDOWN_TIMEOUT_S = 1.0
+"""Longest wait for a network-backed bus to shut down, seconds."""
+
+
+def _shutdown_quietly(bus: BusLike) -> None:
+    try:
+        bus.shutdown()
+    except Exception as exc:
+        log.debug("bus shutdown failed: %s", exc)
+        # a bus whose connection is already gone: do not let BusABC.__del__ try again
+        if hasattr(bus, "_is_shutdown"):
+            bus._is_shutdown = True
 
 
 class BusLike(Protocol):
@@ -113,13 +128,22 @@ class BusManager:
         return True
 
     def close(self) -> None:
-        """Shut the bus down (errors ignored)."""
+        """Shut the bus down (errors ignored). A network-backed bus (``remote``) gets at most
+        ``SHUTDOWN_TIMEOUT_S``: python-can-remote's shutdown waits for its server to close the
+        socket, and a hung server must not hang the bridge's exit."""
         bus, self.bus = self.bus, None
-        if bus is not None:
-            try:
-                bus.shutdown()
-            except Exception as exc:
-                log.debug("bus shutdown failed: %s", exc)
+        if bus is None:
+            return
+        if self.params.interface in ("virtual", "socketcan"):
+            _shutdown_quietly(bus)
+            return
+        worker = threading.Thread(target=_shutdown_quietly, args=(bus,), daemon=True,
+                                  name="can-bus-shutdown")
+        worker.start()
+        worker.join(SHUTDOWN_TIMEOUT_S)
+        if worker.is_alive():
+            log.warning("bus shutdown did not finish within %s s; left behind",
+                        SHUTDOWN_TIMEOUT_S)
 
     def fault(self, now_s: float, reason: str, last_words: can.Message | None = None) -> None:
         """A bus fault: try ``last_words`` once, close, schedule a reconnect after the back-off."""

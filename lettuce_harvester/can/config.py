@@ -32,6 +32,9 @@ ECU_NODE = "ecu_emulator"
 STANDARD_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000,
                      1_000_000)
 
+OFF_MACHINE_INTERFACES = ("udp_multicast",)
+"""Interfaces that put frames on the network (refused: see ``BusParams.check``)."""
+
 _INTERFACES = tuple(sorted(can.interfaces.VALID_INTERFACES | {"remote"}))
 
 
@@ -40,7 +43,8 @@ class BusParams:
     """How to open the python-can bus (``can.Bus(interface=..., channel=..., ...)``)."""
 
     interface: str = param("socketcan", "python-can interface: socketcan on the harvester, "
-                           "virtual in tests and the in-process simulator", choices=_INTERFACES)
+                           "virtual in tests and the in-process simulator, remote through "
+                           "can_hub between processes on one machine", choices=_INTERFACES)
     channel: str = param("can0", "interface channel, e.g. can0 / vcan0 / a virtual bus name")
     bitrate: int = param(500_000, "nominal bit rate in bit/s (socketcan: set with ip link; "
                          "ignored by virtual)", lo=10_000, hi=1_000_000)
@@ -60,6 +64,12 @@ class BusParams:
                              f"expected one of {', '.join(map(str, STANDARD_BITRATES))}")
         if not self.channel.strip():
             raise ParamError("bus.channel = '' must name the interface channel")
+        if self.interface in OFF_MACHINE_INTERFACES:
+            raise ParamError(f"bus.interface = {self.interface!r} is refused: it sends through "
+                             "the LAN interface, so frames leave this machine and another "
+                             "simulation on the network hears them; between processes on one "
+                             "machine use 'remote' with can_hub (channel "
+                             "ws://127.0.0.1:54701/), or 'socketcan' on vcan0")
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ParamError(f"bus.reconnect_max_s = {self.reconnect_max_s} must be >= "
                              f"bus.reconnect_initial_s = {self.reconnect_initial_s}")

@@ -77,3 +77,22 @@ def as_bool(text: str) -> bool:
     if t in ("false", "0", "no", "off", ""):
         return False
     raise ParamError(f"expected true or false, got {text!r}")
+
+
+def hub_port(interface: str, channel: str) -> int | None:
+    """The port of the can_hub a launch file must start for ``interface`` / ``channel``: the
+    ``remote`` interface on a loopback ``ws://`` URL (None otherwise: socketcan, or a hub
+    someone else runs elsewhere). Raises ParamError for a remote URL that is not loopback."""
+    from urllib.parse import urlsplit
+
+    if interface != "remote":
+        return None
+    url = urlsplit(channel if "://" in channel else f"ws://{channel}")
+    host = url.hostname or ""
+    try:
+        from ..can.hub import check_loopback
+
+        check_loopback(host)
+    except ValueError as exc:
+        raise ParamError(f"can_channel = {channel!r}: {exc}") from exc
+    return url.port or 54701

@@ -102,7 +102,8 @@ class SimNodeParams:
                                       "lockstep, s", 0.001, 60.0)
     can_interface: str = param("virtual", "python-can interface of the emulated ECU with "
                                "sim.actuators = virtual (virtual: same process only; "
-                               "udp_multicast: across processes; socketcan: vcan0)")
+                               "remote: across processes through can_hub on loopback; "
+                               "socketcan: vcan0)")
     can_channel: str = param("harvester", "python-can channel of the emulated ECU")
     camera_every_n_steps: int = param(1, "publish a camera frame (or detections) every n "
                                       "steps", 1, 1000)

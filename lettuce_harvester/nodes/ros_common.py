@@ -31,7 +31,7 @@ from rclpy.qos import (
 )
 
 from ..params import ParamError
-from .signals import StopSignals
+from ..stop_signals import StopSignals
 
 try:  # Iron and later
     from rclpy.clock_type import ClockType
@@ -131,7 +131,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
     init, node, spin; ``before_spin`` runs after construction (e.g. lifecycle autostart);
     ``on_exit`` runs before ``destroy_node`` on every way out (a signal, a lifecycle shutdown,
     an exception from a callback), e.g. to put STOP on the CAN bus. SIGINT and SIGTERM only
-    end the spin (``signals.StopSignals``): repeated Ctrl-C cannot interrupt the cleanup, and
+    end the spin (``stop_signals.StopSignals``): repeated Ctrl-C cannot interrupt the cleanup, and
     the process exits 0. A node with a ``finished`` future (``rclpy.task.Future``) also stops
     when it is done (can_bridge after a lifecycle shutdown). Bad parameters exit 1 with the
     reason; an exception from a callback is re-raised after the cleanup.

@@ -314,7 +314,7 @@ class CanBridge:
         if self.watchdog.expired(now_s):
             return TrackCommand.STOP, Mode.WATCHDOG
         if (self._drive_after_s is not None and self.requested_at_s is not None
-                and self.requested_at_s < self._drive_after_s):
+                and self.requested_at_s <= self._drive_after_s):
             return TrackCommand.STOP, self._hold_mode
         return self.requested, Mode.DRIVE
 

@@ -179,12 +179,23 @@ def test_bad_input_warnings_are_counted_and_rate_limited(caplog: pytest.LogCaptu
     now = [0.0]
     det = LettuceDetector(DetectorParams(warn_interval_s=5.0), clock=lambda: now[0])
     black = np.zeros((480, 640, 3), np.uint8)
-    with caplog.at_level(logging.WARNING, logger="lettuce_harvester.perception.detector"):
-        for _ in range(100):
+    # caplog listens on the root logger; once `launch` is imported (rclpy tests, launch tests
+    # in the same session) new loggers are launch's LaunchLogger, which does not propagate.
+    # Listen on the detector's own logger instead, so the count is the same either way.
+    logger = logging.getLogger("lettuce_harvester.perception.detector")
+    propagate = logger.propagate
+    logger.addHandler(caplog.handler)
+    logger.propagate = False
+    try:
+        with caplog.at_level(logging.WARNING, logger=logger.name):
+            for _ in range(100):
+                det.detect(black)
+            assert len(caplog.records) == 1
+            now[0] = 6.0
             det.detect(black)
-        assert len(caplog.records) == 1
-        now[0] = 6.0
-        det.detect(black)
+    finally:
+        logger.removeHandler(caplog.handler)
+        logger.propagate = propagate
     assert len(caplog.records) == 2
     assert "99 more" in caplog.records[1].getMessage()
     assert det.bad_input_counts == {"black": 101}

@@ -40,7 +40,12 @@ if rclpy is not None:  # ROS imports after the skip above (present wherever rclp
     from lettuce_harvester.nodes.camera_node import CameraNode
     from lettuce_harvester.nodes.can_bridge_node import CanBridgeNode
     from lettuce_harvester.nodes.mpc_node import MpcControllerNode
-    from lettuce_harvester.nodes.ros_common import COMMAND_QOS, SENSOR_QOS, RclpyFactory
+    from lettuce_harvester.nodes.ros_common import (
+        COMMAND_QOS,
+        E_STOP_QOS,
+        SENSOR_QOS,
+        RclpyFactory,
+    )
     from lettuce_harvester.nodes.sim_vehicle_node import SimVehicleNode
 
 F = RclpyFactory()
@@ -119,14 +124,24 @@ class TestNodesDeclareAndRefuse:
             d = node.describe_parameter(name)
             assert d.description and d.additional_constraints
             assert d.floating_point_range or d.integer_range
+            assert range_text in d.additional_constraints
             result = node.set_parameters([Parameter(name, value=bad)])[0]
             assert not result.successful
-            assert range_text in result.reason, result.reason
+            if d.read_only:  # start-up only (all of sim_vehicle's): refused as read-only
+                assert "read-only" in result.reason, result.reason
+            else:
+                assert range_text in result.reason, result.reason
         finally:
             close = getattr(node, "close", None)
             if close is not None:
                 close()
             node.destroy_node()
+
+    def test_read_only_parameters_are_range_checked_at_start_up(self, ctx: Context) -> None:
+        """A read-only parameter cannot be set later, so its range is checked when the node
+        starts: a bad value in the params file is refused with the range."""
+        with pytest.raises(Exception, match=r"node\.step_s.*0\.001"):
+            SimVehicleNode(context=ctx, parameter_overrides=params(node__step_s=0.0))
 
     def test_choice_list_and_cross_field_checks_name_the_range(self, ctx: Context) -> None:
         node = MpcControllerNode(context=ctx)
@@ -313,12 +328,13 @@ class TestSingleNodes:
 
         channel = f"t-{uuid.uuid4().hex}"
         node = CanBridgeNode(context=ctx, parameter_overrides=params(
-            bus__interface="virtual", bus__channel=channel, node__autostart=False))
+            bus__interface="virtual", bus__channel=channel, node__autostart=False,
+            bridge__require_status=False))  # no actuator ECU on this bus
         listener = can.Bus(interface="virtual", channel=channel)
         proto = HarvesterProtocol()
         probe = Probe(ctx, "bridge_probe")
         cmd_pub = probe.node.create_publisher(Int8, "track_command", COMMAND_QOS)
-        estop_pub = probe.node.create_publisher(Bool, "e_stop", COMMAND_QOS)
+        estop_pub = probe.node.create_publisher(Bool, "e_stop", E_STOP_QOS)
         reset_pub = probe.node.create_publisher(Empty, "e_stop/reset", COMMAND_QOS)
         executor = SingleThreadedExecutor(context=ctx)
         for n in (node, probe.node):
@@ -475,3 +491,143 @@ class TestClosedLoop:
             executor.shutdown()
             for n in nodes:
                 n.destroy_node()
+
+
+class TestStopPathRos:
+    """The stop path with rclpy: e-stop QoS and lifecycle, lifecycle shutdown, sim-time jumps."""
+
+    def _bridge(self, ctx: Context, **over: Any) -> tuple[Any, Any]:
+        import can
+
+        channel = f"t-{uuid.uuid4().hex}"
+        node = CanBridgeNode(context=ctx, parameter_overrides=params(
+            bus__interface="virtual", bus__channel=channel, bridge__require_status=False,
+            **over))
+        return node, can.Bus(interface="virtual", channel=channel)
+
+    def test_late_bridge_gets_the_pressed_e_stop_and_keeps_it_across_lifecycle(
+            self, ctx: Context) -> None:
+        """e_stop pressed (transient local) before the bridge exists: the bridge latches it
+        while unconfigured; deactivate -> cleanup -> configure -> activate keeps it; only a
+        release and a reset clear it."""
+        probe = Probe(ctx, "estop_probe")
+        estop_pub = probe.node.create_publisher(Bool, "e_stop", E_STOP_QOS)
+        reset_pub = probe.node.create_publisher(Empty, "e_stop/reset", COMMAND_QOS)
+        estop_pub.publish(F.new("std_msgs/msg/Bool", data=True))  # nobody listens yet
+        node, listener = self._bridge(ctx, node__autostart=False)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        try:
+            assert spin_until(executor, lambda: node.core.estop.latched, 5.0)
+            assert node.core.state == "unconfigured"
+            for step in (node.trigger_configure, node.trigger_activate, node.trigger_deactivate,
+                         node.trigger_cleanup, node.trigger_configure, node.trigger_activate):
+                assert step() == TransitionCallbackReturn.SUCCESS
+                assert node.core.estop.latched
+            assert node.core.bridge.mode.name == "E_STOP"
+            reset_pub.publish(F.new("std_msgs/msg/Empty"))
+            spin_until(executor, lambda: False, 0.3)
+            assert node.core.estop.latched  # still pressed: reset refused
+            estop_pub.publish(F.new("std_msgs/msg/Bool", data=False))
+            assert spin_until(executor, lambda: not node.core.estop.input_active, 5.0)
+            reset_pub.publish(F.new("std_msgs/msg/Empty"))
+            assert spin_until(executor, lambda: not node.core.estop.latched, 5.0)
+        finally:
+            node.stop_on_exit()
+            listener.shutdown()
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()
+
+    def test_volatile_e_stop_publisher_latches_the_e_stop(self, ctx: Context) -> None:
+        """A publisher the e_stop subscription cannot match (volatile durability) could press
+        the button unheard: the bridge latches the e-stop and says why."""
+        node, listener = self._bridge(ctx)
+        probe = Probe(ctx, "volatile_probe")
+        probe.node.create_publisher(Bool, "e_stop", COMMAND_QOS)  # volatile
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        try:
+            assert spin_until(executor, lambda: node.core.estop.latched, 5.0)
+            assert node.core.counters["e_stop_unheard_publishers"] >= 1
+        finally:
+            node.stop_on_exit()
+            listener.shutdown()
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()
+
+    def test_lifecycle_shutdown_sends_stop_and_finishes(self, ctx: Context) -> None:
+        """``ros2 lifecycle set /can_bridge shutdown``: STOP is the last frame, the bus is
+        closed, and the node's ``finished`` future completes (``run`` then exits 0)."""
+        from lettuce_harvester.can.protocol import HarvesterProtocol
+
+        node, listener = self._bridge(ctx, node__autostart=False)
+        proto = HarvesterProtocol()
+        try:
+            assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            node.core.on_command(int(TrackCommand.LEFT), time.monotonic())
+            assert node.trigger_shutdown() == TransitionCallbackReturn.SUCCESS
+            frames = []
+            while (m := listener.recv(0.0)) is not None:
+                frames.append(proto.decode(m))
+            assert frames[-1].command is TrackCommand.STOP
+            assert node.finished.done() and node.core.bridge is None
+        finally:
+            listener.shutdown()
+            node.destroy_node()
+
+    def test_sim_time_jumping_back_gives_stop_in_the_controller(self, ctx: Context) -> None:
+        """use_sim_time with a /clock publisher: the controller drives on fresh inputs; /clock
+        jumps back 10 s and the inputs keep their old stamps for a while: STOP with status
+        clock_jump (rclpy's jump callback), then control resumes on inputs stamped after it."""
+        from rosgraph_msgs.msg import Clock
+
+        node = MpcControllerNode(context=ctx, parameter_overrides=[
+            Parameter("use_sim_time", value=True)])
+        probe = Probe(ctx, "clock_probe")
+        clock_pub = probe.node.create_publisher(Clock, "/clock", 10)
+        odom_pub = probe.node.create_publisher(Odometry, "odom", 10)
+        det_pub = probe.node.create_publisher(PoseArray, "lettuce/detections", 10)
+        cmds = probe.listen(Int8, "track_command", COMMAND_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, probe.node):
+            executor.add_node(n)
+        heads = np.array([[0.0, 1.0], [0.0, 1.33], [0.0, 1.66]])
+        t = [20.0]
+
+        def tick(stamp_s: float | None = None) -> None:
+            ns = round(t[0] * 1e9)
+            clock_pub.publish(F.new("rosgraph_msgs/msg/Clock", clock=cv.ns_to_stamp(F, ns)))
+            st = cv.ns_to_stamp(F, round((t[0] if stamp_s is None else stamp_s) * 1e9))
+            odom_pub.publish(cv.pose_to_odometry(F, Pose(0.0, 0.0, 0.0), st, 0.0, 0.0))
+            det_pub.publish(cv.detections_to_pose_array(F, heads, st))
+            executor.spin_once(timeout_sec=0.01)
+            t[0] += 0.04
+
+        try:
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and not (
+                    node.core.last and node.core.last.status not in ("waiting", "clock_jump")):
+                tick()
+            assert node.core.last.status not in ("waiting", "clock_jump")
+            t_old = t[0]
+            t[0] -= 10.0  # /clock jumps back
+            statuses = set()
+            for k in range(25):
+                tick(stamp_s=t_old + 0.04 * k)  # stamps still on the old timeline
+                if node.core.last is not None:
+                    statuses.add(node.core.last.status)
+            assert "clock_jump" in statuses and node.core.counters["clock_jumps"] >= 1
+            assert cmds and cmds[-1].data == int(TrackCommand.STOP)
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and node.core.last.status == "clock_jump":
+                tick()
+            assert node.core.last.status != "clock_jump"
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            probe.node.destroy_node()

@@ -117,9 +117,11 @@ class CanBridge:
     def __init__(self, config: BridgeConfig | None = None, bus: BusManager | None = None,
                  protocol: HarvesterProtocol | None = None,
                  bus_factory: BusFactory | None = None,
-                 estop: EStopLatch | None = None) -> None:
-        """``estop``: a latch owned by the caller, so that the e-stop state outlives this bridge
-        (the node keeps one across lifecycle transitions); a new one if None."""
+                 estop: EStopLatch | None = None,
+                 track_fault: FaultLatch | None = None) -> None:
+        """``estop`` / ``track_fault``: latches owned by the caller, so that a pressed e-stop
+        and a latched track fault outlive this bridge (the node keeps them across lifecycle
+        transitions); new ones if None."""
         # every value re-checked here too: a config built in code is refused like a bad file
         self.config = (config or BridgeConfig()).validated("CanBridge")
         p = self.config.bridge
@@ -129,7 +131,7 @@ class CanBridge:
         self.log = ThrottledLog(log, p.log_throttle_s)
         self.watchdog = CommandWatchdog(p.command_timeout_s)
         self.estop = estop if estop is not None else EStopLatch()
-        self.track_fault = FaultLatch()
+        self.track_fault = track_fault if track_fault is not None else FaultLatch()
         self._status_check = CounterCheck(p.max_counter_delta)
 
         self.requested: TrackCommand | None = None  # last accepted command

@@ -55,19 +55,22 @@ class BridgeCore:
     The e-stop latch belongs to this core, not to the bridge: it is latched by ``on_e_stop``
     in every state (unconfigured included), survives every transition (cleanup -> configure
     builds the new bridge with the same latch), and only ``on_e_stop_reset`` with the input
-    released clears it. Every time here is ``mono_s``, seconds on a monotonic clock, so no
+    released clears it. A latched track fault survives the transitions the same way: only
+    ``on_faults_reset`` (with a configured bridge that sees the tracks agree) clears it.
+    Every time here is ``mono_s``, seconds on a monotonic clock, so no
     jump of ROS time can stretch the command watchdog; ``tick`` also takes ROS time to watch
     for jumps of it, which (like ``on_clock_jump``) hold STOP until a command received after
     the jump.
     """
 
     def __init__(self, config: BridgeNodeConfig, bus_factory: Any = None) -> None:
-        from ..can.watchdog import EStopLatch
+        from ..can.watchdog import EStopLatch, FaultLatch
 
         self.config = config
         self.bus_factory = bus_factory
         self.bridge: Any = None
         self.estop = EStopLatch()
+        self.track_fault = FaultLatch()
         self.state = "unconfigured"
         self.last_error = ""
         self.clock = ClockWatch(config.node.clock_jump_s)
@@ -90,7 +93,7 @@ class BridgeCore:
             from ..can.bridge import CanBridge
 
             self.bridge = CanBridge(self.config.bridge, bus_factory=self.bus_factory,
-                                    estop=self.estop)
+                                    estop=self.estop, track_fault=self.track_fault)
             self.bridge.tick(mono_s)
         except Exception as exc:
             broken, self.bridge = self.bridge, None

@@ -36,6 +36,15 @@ class StopSignals:
         del frame
         self.received.append(signum)
 
+    def ignore_from_now(self) -> None:
+        """Ignore SIGINT and SIGTERM for the rest of the process: call it when the cleanup is
+        done. Interpreter finalisation resets every signal with a Python handler to SIG_DFL,
+        so a second Ctrl-C (or launch's own SIGINT) arriving while the process is winding
+        down would otherwise kill it (exit code -2: "process has died" in launch). Ignored
+        signals are left ignored."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
     @property
     def requested(self) -> bool:
         """A stop signal has arrived."""

@@ -168,6 +168,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
             except Exception as exc:
                 print(f"[WARN] destroy_node failed: {exc!r}", file=sys.stderr)
         rclpy.try_shutdown()
+        stop.ignore_from_now()  # the cleanup is done: nothing may kill the exit now
     if failed:
         print(f"[FATAL] invalid parameters: {failed}", file=sys.stderr)
         raise SystemExit(1)

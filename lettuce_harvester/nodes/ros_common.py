@@ -155,6 +155,12 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
         pass
     except (ParamError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
         failed = str(exc)  # a bad params file: say which key and range, exit non-zero
+    except Exception:
+        # A signal shuts the context down from rclpy's signal thread while the executor may
+        # be building a wait set or running a callback that publishes: rclpy then raises
+        # RCLError ("context is not valid") out of spin. Requested stop: a normal exit.
+        if not (stop.requested or not rclpy.ok()):
+            raise
     finally:
         if node is not None:
             if on_exit is not None:

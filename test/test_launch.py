@@ -4,7 +4,7 @@ Starts the four nodes as the launch file does (ideal camera, direct actuators, a
 virtual CAN channel for the bridge, /clock at 4x real time), then checks from a test node
 that the vehicle drives along the row (``odom`` advances), that the controller commands
 driving (``track_command`` not only STOP) and that every node reports ``diagnostics``; after
-shutdown every process must have exited cleanly (Ctrl-C is a clean exit for these nodes).
+shutdown every process must have exited with 0 (launch stops them with SIGINT).
 """
 
 from __future__ import annotations
@@ -87,4 +87,4 @@ class TestSimLaunchDrives(unittest.TestCase):
 @launch_testing.post_shutdown_test()
 class TestSimLaunchShutdown(unittest.TestCase):
     def test_processes_exit_cleanly(self, proc_info: object) -> None:
-        launch_testing.asserts.assertExitCodes(proc_info, allowable_exit_codes=[0, -2, -15])
+        launch_testing.asserts.assertExitCodes(proc_info, allowable_exit_codes=[0])

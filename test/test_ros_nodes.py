@@ -631,3 +631,50 @@ class TestStopPathRos:
             executor.shutdown()
             node.destroy_node()
             probe.node.destroy_node()
+
+
+_CRASH_SCRIPT = '''
+import sys, uuid
+import can
+from lettuce_harvester.can.protocol import CommandFrame, HarvesterProtocol
+from lettuce_harvester.nodes.can_bridge_node import CanBridgeNode, _autostart
+from lettuce_harvester.nodes.ros_common import run
+from rclpy.parameter import Parameter
+
+channel = f"crash-{uuid.uuid4().hex}"
+listener = can.Bus(interface="virtual", channel=channel)
+
+def make():
+    node = CanBridgeNode(parameter_overrides=[
+        Parameter("bus.interface", value="virtual"), Parameter("bus.channel", value=channel),
+        Parameter("bridge.require_status", value=False)])
+    def boom():
+        node.core.on_command(2, __import__("time").monotonic())  # driving STRAIGHT
+        raise RuntimeError("a bug in a callback")
+    node.create_timer(0.3, boom)
+    return node
+
+try:
+    run(make, before_spin=_autostart, on_exit=lambda n: n.stop_on_exit())
+except RuntimeError as exc:
+    frames = []
+    while (m := listener.recv(0.0)) is not None:
+        d = HarvesterProtocol().decode(m)
+        if isinstance(d, CommandFrame):
+            frames.append(d)
+    print("LAST", frames[-1].command.name, "DROVE", any(f.command.name == "STRAIGHT"
+                                                       for f in frames))
+    raise
+'''
+
+
+def test_uncaught_exception_still_puts_stop_on_the_bus_and_fails() -> None:
+    """A callback that raises: ``run`` puts STOP on the bus first, then the exception
+    propagates (a traceback and a non-zero exit: a crash is not a clean exit)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _CRASH_SCRIPT], capture_output=True, text=True,
+                       timeout=60, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode != 0 and "a bug in a callback" in r.stderr, r.stderr[-2000:]
+    assert "LAST STOP DROVE True" in r.stdout, r.stdout + r.stderr[-2000:]

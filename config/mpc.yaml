@@ -25,17 +25,25 @@ mpc_controller:
       max_nodes: 200000          # sphere decoder node budget per solve
       actuator_delay_s: 0.0      # command-to-track latency to predict over, s
       max_blind_distance_m: 1.5  # travel with no head in view before STOP, m
+      max_lost_distance_m: 0.1   # travel with row-like heads in view, all refused -> STOP (row_lost), m
       max_reference_slope: 1.732 # bound on |tan| of the reference heading (60 deg)
     tracking:
-      assoc_radius_m: 0.06
+      assoc_radius_m: 0.02       # a weed 2+ cm beside a head stays a track of its own
       confirm_hits: 8
       max_misses: 3
       max_misses_confirmed: 50
       smoothing_window: 50
       drop_behind_m: 0.1
     row_gate:
-      gate_m: 0.1                # max distance of a new head from the fitted row, m
-      initial_gate_m: 0.12       # ... of the first head from the tip's line, m
-      history: 6
-      min_spacing_m: 0.12
+      gate_m: 0.1                # max distance of a new head from the predicted row, m
+      wide_gate_m: 0.16          # ... for a head on the plant-spacing grid (step, sharp bend), m
+      spacing_tolerance: 0.2     # "on the grid": within this fraction of a spacing
+      initial_gate_m: 0.14       # ... of the first head from the tip's line, m
+      history: 6                 # heads the row line is fitted to
+      min_spacing_m: 0.12        # closer heads along the row: the one nearer the row wins
+      switch_margin_m: 0.01      # hysteresis before an accepted head is replaced
       slope_prior_m2: 0.5
+      bend_history: 5            # heads the bend (quadratic) prediction uses
+      bend_memory_m: 0.5         # recency weighting of the bend prediction, m
+      curvature_sigma_per_m: 2.0 # prior spread of the curvature, 1/m
+      jitter_m: 0.01             # heads' lateral scatter assumed by the bend prediction, m

@@ -10,8 +10,6 @@ from lettuce_harvester.sim.config import SimConfig
 from lettuce_harvester.sim.runner import simulate
 from lettuce_harvester.sim.scenarios import SCENARIOS, scenario
 
-ROBUST_ROWS = [n for n in SCENARIOS if n != "paper"]
-
 
 def _run(name: str, preset: str = "mpc", **over: object):  # noqa: ANN202
     cfg = load_controller_config(preset=preset).replace(over) if over else \
@@ -20,11 +18,11 @@ def _run(name: str, preset: str = "mpc", **over: object):  # noqa: ANN202
 
 
 def test_paper_row_default_mpc_meets_the_targets() -> None:
-    """Every |d_lc| <= 5 mm with <= 60 command changes (the paper reports 117)."""
+    """Every |d_lc| <= 5 mm with <= 40 command changes (the paper reports 117)."""
     m = _run("paper").metrics
     assert m["heads_reached"] == 10
     assert m["max_abs_d_lc"] <= 0.005
-    assert m["command_changes"] <= 60
+    assert m["command_changes"] <= 40
     assert m["complete"] and m["end_reason"] == "row_done"
 
 
@@ -40,17 +38,30 @@ def test_paper_laws_reproduce_the_paper_qualitatively() -> None:
     assert paper["max_abs_d_lc"] <= 0.005
 
 
-def test_robust_rows_98_percent_within_10mm() -> None:
-    """Jitter (2 cm), R 20 m curve, S-curve, gaps, 5 mm detection noise with spurious blobs,
-    slip 0.85-1.0, 80 ms latency, weeds, and all at once: >= 98 % of heads within 10 mm."""
+def test_every_built_in_row_995_percent_within_10mm_and_every_head_reached() -> None:
+    """All built-in rows with default parameters: jitter (2 cm), R 20 m and R 10 m curves,
+    S-curves (10 cm / 6 m and 15 cm / 4 m), gaps, 5 mm detection noise with spurious blobs,
+    slip 0.85-1.0, 80 ms latency, weeds off the row and weeds 2-8 cm beside every head, a
+    10 cm lateral step, a start 10 cm off the row, and all at once: every head reached, the
+    row completed, >= 99.5 % of heads within 10 mm."""
     d = []
-    for name in ROBUST_ROWS:
-        m = _run(name).metrics
-        assert m["complete"], (name, m["end_reason"])
+    for name in SCENARIOS:
+        res = _run(name)
+        m = res.metrics
+        assert m["complete"] and m["end_reason"] == "row_done", (name, m["end_reason"])
+        assert m["heads_reached"] == len(res.log.field.lettuce), name
         d += [np.inf if v is None else abs(v) for v in m["d_lc"]]
     d = np.array(d)
-    assert len(d) >= 150
-    assert (d <= 0.010).mean() >= 0.98, np.round(1000 * np.sort(d)[-5:], 1)
+    assert len(d) >= 280
+    assert (d <= 0.010).mean() >= 0.995, np.round(1000 * np.sort(d)[-5:], 1)
+
+
+@pytest.mark.parametrize("name", ["s_bend", "curve_r10", "step", "offset_start"])
+def test_rows_the_straight_line_gate_failed_on(name: str) -> None:
+    """The rows the issue measured the old gate on: every head within 10 mm, no row_lost."""
+    res = _run(name)
+    assert res.metrics["max_abs_d_lc"] <= 0.010, res.metrics["d_lc"]
+    assert "row_lost" not in res.log.status
 
 
 def test_weeds_are_not_harvested() -> None:

@@ -99,3 +99,47 @@ def test_on_off_laws_steer_to_the_nearest_head() -> None:
     for k in range(10):
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.02, 1.2]])))
     assert out.command == TrackCommand.STRAIGHT  # within b_h / 2 = 25 mm
+
+
+def _drive_row(c: RowController, heads: np.ndarray, steps: int = 3000) -> tuple[list[str], Pose]:
+    """Closed loop on the nominal model with an ideal camera of the controller's window."""
+    from lettuce_harvester.control.geometry import field_to_vehicle
+
+    pose, statuses = START, []
+    for k in range(steps):
+        rel = field_to_vehicle(heads, pose)
+        seen = rel[c.window.contains(rel, c.vehicle)]
+        out = c.step(0.04 * k, pose, Detections(0.04 * k, seen))
+        statuses.append(out.status)
+        if out.command == TrackCommand.STOP:
+            break
+        pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+    return statuses, pose
+
+
+def test_heads_in_view_that_the_gate_refuses_stop_the_vehicle_row_lost() -> None:
+    """Never drive blind over plants: the row jumps 10 cm sideways on the spacing grid, and a
+    gate too tight to follow (gate 5 cm, wide gate 6 cm) refuses those heads. With heads in
+    view and none accepted, the controller STOPs (row_lost) within max_lost_distance_m
+    instead of following its old line into the crop for max_blind_distance_m."""
+    from lettuce_harvester.control.row_gate import RowGateParams
+
+    y = 0.15 + 0.30 * np.arange(14)
+    x = np.where(y > 2.0, 0.40, 0.30)
+    c = RowController(MpcParams(max_lost_distance_m=0.10, max_blind_distance_m=1.5),
+                      gate=RowGateParams(gate_m=0.05, wide_gate_m=0.06))
+    statuses, pose = _drive_row(c, np.column_stack((x, y)))
+    assert statuses[-1] == "row_lost", statuses[-5:]
+    tip_y = pose.y + 0.93
+    first_refused = float(y[y > 2.0][0])
+    assert tip_y < first_refused  # stopped before driving over the refused head
+    assert c.stats.row_lost_steps == 1
+
+
+def test_the_same_step_is_followed_with_the_default_gate() -> None:
+    """With the default gate the 10 cm step on the spacing grid is the row: harvested."""
+    y = 0.15 + 0.30 * np.arange(14)
+    x = np.where(y > 2.0, 0.40, 0.30)
+    c = RowController()
+    statuses, _ = _drive_row(c, np.column_stack((x, y)))
+    assert "row_lost" not in statuses and statuses[-1] == "end_of_row"

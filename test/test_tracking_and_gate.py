@@ -97,3 +97,79 @@ def test_ridge_row_fit() -> None:
     _, s_ridge = fit_row(pts, slope_prior_m2=2.0)
     assert 0.0 < s_ridge < 0.1
     assert fit_row(pts[:1]) is None
+
+
+# --------------------------------------------------------------------------- curved rows
+
+
+def _sequential(gate: RowGate, heads: np.ndarray, tip_x: float) -> list[int]:
+    """Confirm the heads one after the other, as they enter the camera window; the ids the
+    gate accepted at the end."""
+    tracks: list[Track] = []
+    for i, (x, y) in enumerate(heads):
+        tracks.append(_track(i, float(x), float(y)))
+        out = gate.select(tracks[-3:], tip_x)  # the window holds the last few
+    del out
+    return sorted(gate._accepted)
+
+
+def test_row_gate_follows_an_s_bend_a_line_cannot() -> None:
+    """15 cm amplitude, 4 m wavelength, heads every 0.33 m, 5 mm jitter: every head accepted
+    (the straight-line gate lost the row at the first bend)."""
+    rng = np.random.default_rng(3)
+    y = 0.15 + 0.33 * np.arange(24)
+    x = 0.30 + 0.15 * np.sin(2 * np.pi * y / 4.0) + rng.normal(0.0, 0.005, len(y))
+    assert _sequential(RowGate(), np.column_stack((x, y)), 0.30) == list(range(24))
+
+
+def test_row_gate_follows_a_10_m_curve_and_still_refuses_off_row_weeds() -> None:
+    y = 0.15 + 0.30 * np.arange(20)
+    x = 0.30 + 10.0 - np.sqrt(100.0 - y * y)
+    heads = np.column_stack((x, y))
+    gate = RowGate()
+    assert _sequential(gate, heads, 0.30) == list(range(20))
+    weed = _track(99, float(x[-1] + 0.5 * (x[-1] - x[-2]) + 0.17), float(y[-1] + 0.15))
+    assert gate.select([weed], 0.30) == [] and gate.rejected == 1
+
+
+def test_row_gate_takes_a_lateral_step_on_the_spacing_grid_but_not_a_weed_off_it() -> None:
+    """A replanted stretch 13 cm to the side (beyond gate_m, within wide_gate_m) is accepted
+    where a plant belongs (one spacing on); a blob as far to the side half-way between two
+    plants is not."""
+    heads = np.column_stack((np.full(6, 0.30), 0.15 + 0.30 * np.arange(6)))
+    gate = RowGate()
+    _sequential(gate, heads, 0.30)
+    weed = _track(50, 0.43, 1.65 + 0.15)
+    assert gate.select([weed], 0.30) == []
+    step = _track(51, 0.43, 1.65 + 0.30)
+    assert [t.id for t in gate.select([step], 0.30)] == [51]
+    assert gate.row_like_rejections([weed]) == []  # between plants: not the row's next plant
+
+
+def test_row_gate_picks_the_head_beside_a_weed_and_keeps_it() -> None:
+    """A weed 4 cm beside a head at nearly the same y: whichever is confirmed first, the one
+    on the row ends up accepted, and it stays accepted while both keep being seen (no
+    flip-flopping target)."""
+    heads = np.column_stack((np.full(5, 0.30), 0.15 + 0.30 * np.arange(5)))
+    for weed_first in (True, False):
+        gate = RowGate()
+        _sequential(gate, heads, 0.30)
+        head, weed = _track(10, 0.302, 1.65), _track(11, 0.342, 1.64)
+        gate.select([weed if weed_first else head], 0.30)  # confirmed first, alone
+        choices = []
+        for k in range(20):  # then both seen, positions jittering by a few mm
+            h = _track(10, 0.302 + 0.002 * (-1) ** k, 1.65)
+            w = _track(11, 0.342 - 0.002 * (-1) ** k, 1.64)
+            choices.append([t.id for t in gate.select([h, w], 0.30)])
+        assert all(c == [10] for c in choices), (weed_first, choices)
+        assert gate.replaced == (1 if weed_first else 0)
+
+
+def test_row_gate_does_not_reopen_a_settled_head() -> None:
+    """Once the head at a position has been accepted and passed (its track gone), a late
+    candidate beside it is refused: the slot is settled."""
+    heads = np.column_stack((np.full(4, 0.30), 0.15 + 0.30 * np.arange(4)))
+    gate = RowGate()
+    _sequential(gate, heads, 0.30)
+    late = _track(77, 0.31, 0.95)  # beside the (passed) head at y = 0.95
+    assert gate.select([late], 0.30) == []

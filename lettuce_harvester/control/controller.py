@@ -11,9 +11,11 @@ Per control period (``step``):
 4. the policy decides: the MPC (reference through the heads in view, exact discrete solve), or
    one of the paper's on-off laws.
 
-Defined behaviour: nothing in view -> follow the fitted row line (or straight ahead) and, after
-``max_blind_distance_m`` of travel with nothing in view, STOP (end of row); a non-finite pose
--> STOP; a solve over its budget -> the best sequence found so far, counted as a deadline miss.
+Defined behaviour: nothing accepted in view -> follow the predicted row (or straight ahead)
+and, after ``max_blind_distance_m`` of travel, STOP (``end_of_row``); but if heads that look
+like the row's next plants are in view and the gate refuses them, STOP after
+``max_lost_distance_m`` (``row_lost``): never drive blind over plants. A non-finite pose ->
+STOP; a solve over its budget -> the best sequence found so far, counted as a deadline miss.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..perception.tracking import HeadTracker, TrackingParams
+from ..perception.tracking import HeadTracker, Track, TrackingParams
 from .commands import TrackCommand
 from .detections import Detections
 from .geometry import CameraWindow, Pose, VehicleGeometry, field_to_vehicle, tip_position
@@ -39,7 +41,7 @@ class ControlOutput:
     """What one control step decided and why."""
 
     command: TrackCommand
-    status: str  # tracking | blind | end_of_row | invalid_pose
+    status: str  # tracking | blind | end_of_row | row_lost | invalid_pose
     heads: np.ndarray  # (n, 2) accepted heads ahead of the tip used this step (field frame)
     plan: Plan | None = None  # the MPC solve (None for the on-off laws and STOP)
     predicted_pose: Pose | None = None  # pose at which the command takes effect
@@ -56,6 +58,7 @@ class ControllerStats:
     nonfinite_detections: int = 0
     outside_window: int = 0  # detections beyond the camera window (l_c x b_c), not used
     invalid_poses: int = 0
+    row_lost_steps: int = 0  # STOP because heads in view could not be accepted
     detections: int = 0
     solve_ms: list[float] = field(default_factory=list)
 
@@ -76,6 +79,7 @@ class RowController:
         self._planner = MpcPlanner(self.mpc, self.vehicle) if self.mpc.policy == "mpc" else None
         self._sent: deque[tuple[float, TrackCommand]] = deque()  # pruned in _emit
         self._blind_from_y: float | None = None
+        self._lost_from_y: float | None = None
 
     # -- parameters -------------------------------------------------------------------------
     def set_params(self, mpc: MpcParams | None = None, vehicle: VehicleGeometry | None = None,
@@ -107,18 +111,38 @@ class RowController:
             ahead = ahead[rel > 1e-6]
         status = "tracking" if len(ahead) else "blind"
         if len(ahead):
-            self._blind_from_y = None
+            self._blind_from_y = self._lost_from_y = None
         else:
+            # heads in view that the gate refused but that look like the row's next plants:
+            # the row went where the gate cannot follow. Never drive blind over them.
+            seen = [t for t in self.gate.last_rejected  # seen now, not only remembered
+                    if t.misses <= self.tracker.params.max_misses]
+            refused_ahead = [t for t in self.gate.row_like_rejections(seen)
+                             if self._ahead_of_tip(t, pred, d_h)]
+            if refused_ahead:
+                if self._lost_from_y is None:
+                    self._lost_from_y = tip[1]
+                if tip[1] - self._lost_from_y > self.mpc.max_lost_distance_m:
+                    self.stats.row_lost_steps += 1
+                    return self._emit(t_s, ControlOutput(TrackCommand.STOP, "row_lost", ahead,
+                                                         predicted_pose=pred))
+            else:
+                self._lost_from_y = None
             if self._blind_from_y is None:
                 self._blind_from_y = tip[1]
             if tip[1] - self._blind_from_y > self.mpc.max_blind_distance_m:
-                return self._emit(t_s, ControlOutput(TrackCommand.STOP, "end_of_row", ahead,
+                status = "row_lost" if refused_ahead else "end_of_row"
+                return self._emit(t_s, ControlOutput(TrackCommand.STOP, status, ahead,
                                                      predicted_pose=pred))
         if self._planner is not None:
             out = self._mpc_step(pred, ahead, status)
         else:
             out = self._law_step(pred, tip, ahead, status)
         return self._emit(t_s, out)
+
+    @staticmethod
+    def _ahead_of_tip(t: Track, pred: Pose, d_h: float) -> bool:
+        return bool(field_to_vehicle(np.array([[t.x, t.y]]), pred)[0, 1] - d_h > 1e-6)
 
     def _ingest(self, det: Detections, pose: Pose) -> None:
         pts = np.asarray(det.points, dtype=float).reshape(-1, 2)
@@ -163,13 +187,14 @@ class RowController:
         return self._sent[-1][1].steer if self._sent else 0
 
     def _fallback(self, tip: tuple[float, float]) -> tuple[np.ndarray, float]:
-        """With no head in view: a waypoint on the fitted row line at the window's far edge."""
-        line = self.gate.row_line()
-        if line is None:
-            return np.zeros((0, 2)), 0.0
-        a, s = line
+        """With no head in view: a waypoint on the predicted row (bend or line, see
+        ``RowGate.predict``) at the window's far edge, and the row's slope there."""
         y = tip[1] + self.window.offset_m + self.window.length_m
-        return np.array([[a + s * y, y]]), s
+        x = self.gate.predict(y)
+        x_back = self.gate.predict(y - 0.1)
+        if x is None or x_back is None:
+            return np.zeros((0, 2)), 0.0
+        return np.array([[x, y]]), (x - x_back) / 0.1
 
     def _mpc_step(self, pred: Pose, ahead: np.ndarray, status: str) -> ControlOutput:
         assert self._planner is not None
@@ -177,7 +202,9 @@ class RowController:
         heads = ahead
         if not len(ahead):
             heads, slope = self._fallback(tip_position(pred, self.vehicle.harvest_offset_m))
-        plan = self._planner.plan(pred, heads, self._u_prev(), slope)
+        # beyond the last head in view the reference follows the row's predicted direction
+        onward = self.gate.slope_at(float(heads[-1, 1])) if len(heads) else slope
+        plan = self._planner.plan(pred, heads, self._u_prev(), slope, onward)
         st = self.stats
         st.solves += 1
         if self.keep_solve_times:

@@ -43,6 +43,9 @@ class MpcParams:
                                     "commands already sent, s", 0.0, 2.0)
     max_blind_distance_m: float = param(1.5, "travel with no head in view before STOP (end of "
                                         "row), m", 0.05, 100.0)
+    max_lost_distance_m: float = param(0.10, "travel with row-like heads in view that the row "
+                                       "gate refuses (and none accepted) before STOP "
+                                       "(row_lost), m", 0.0, 10.0)
     max_reference_slope: float = param(1.732, "bound on |z2| = |tan| of the reference heading "
                                        "(1.732: 60 deg; the time-state form needs < 90 deg)",
                                        0.01, 100.0)
@@ -97,12 +100,14 @@ class MpcPlanner:
         self._warm: np.ndarray | None = None
 
     def plan(self, pose: Pose, heads_xy: np.ndarray, u_prev: int,
-             fallback_slope: float = 0.0) -> Plan:
-        """Solve for the vehicle at ``pose`` with accepted heads ``heads_xy`` (field frame)."""
+             fallback_slope: float = 0.0, continuation_slope: float = 0.0) -> Plan:
+        """Solve for the vehicle at ``pose`` with accepted heads ``heads_xy`` (field frame);
+        the slopes (dx/dy) continue the reference with no head / beyond the last one."""
         p, d_h = self.params, self.vehicle.harvest_offset_m
         z2_now = math.tan(pose.theta)
         ref = build_reference(tip_position(pose, d_h), z2_now, heads_xy, p.horizon_steps,
-                              self.model.dz3_m, d_h, fallback_slope, p.max_reference_slope)
+                              self.model.dz3_m, d_h, fallback_slope, p.max_reference_slope,
+                              continuation_slope)
         z0 = np.array([pose.x, z2_now])
         problem = self.cost.problem(z0, ref.z12, p.switch_penalty, u_prev)
         t0 = time.perf_counter()

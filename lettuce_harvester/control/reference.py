@@ -32,13 +32,18 @@ class Reference:
 
 def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.ndarray,
                     horizon_steps: int, dz3_m: float, harvest_offset_m: float,
-                    fallback_slope: float = 0.0, max_z2: float = math.inf) -> Reference:
+                    fallback_slope: float = 0.0, max_z2: float = math.inf,
+                    continuation_slope: float = 0.0) -> Reference:
     """The reference of eqs. (23)-(28).
 
     ``tip_xy``: the tip's (x_h, y_h) now (eq. 23's initial point). ``z2_now``: tan(theta) now,
     used as the "previous interval" of the first interval. ``heads_xy``: (n, 2) accepted heads
     ahead of the tip, field frame. With no head in view the reference continues from the tip
-    with slope ``fallback_slope`` (dx/dy, e.g. the fitted row's), else straight along y.
+    with slope ``fallback_slope`` (dx/dy, e.g. the predicted row's), else straight along y.
+    Beyond the last head in view it continues with ``continuation_slope`` (dx/dy, the row's
+    predicted direction there); the paper's eq. 24-25 (the last head's x, straight along y)
+    is ``continuation_slope = 0``, the same on a straight row, and on a curve it would steer
+    the horizon's end back towards the y axis.
     ``max_z2`` bounds |z2| (tan of the reference heading): read literally, the first-angle
     rule gives the first sample past a head the slope of the tip-to-head interval, which is
     steep when the tip is millimetres from an off-centre head (and unbounded for heads at the
@@ -53,7 +58,8 @@ def build_reference(tip_xy: tuple[float, float], z2_now: float, heads_xy: np.nda
     if heads:
         # Knots: tip, heads, final point with the last head's x (eqs. 24-25).
         ky = [y_h] + [y for y, _ in heads] + [y_end]
-        kx = [x_h] + [x for _, x in heads] + [heads[-1][1]]
+        kx = [x_h] + [x for _, x in heads] + [
+            heads[-1][1] + continuation_slope * (y_end - heads[-1][0])]
     else:
         ky = [y_h, y_end]
         kx = [x_h, x_h + fallback_slope * (y_end - y_h)]

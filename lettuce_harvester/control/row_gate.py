@@ -1,14 +1,22 @@
 """Row gating: accept only heads that continue the row, so a weed or a spurious blob off the row
 never becomes a waypoint the harvester steers through.
 
-Confirmed tracks are decided in order along the row. Each is compared with the row predicted
-by the heads accepted before it (a ridge-regularised line through the last ``history`` of them;
-with one head, a line through it along the row axis; with none, the line through the harvest
-unit tip): within ``gate_m`` (``initial_gate_m`` before the first head) it is accepted for good,
-otherwise it is rejected for now and looked at again next step. Two heads closer than
-``min_spacing_m`` along the row cannot both be heads: the later candidate is rejected.
-A weed inside the row and within the gate cannot be told from a head by position alone: that
-is the detector's job (size and shape).
+Confirmed tracks are decided in order along the row (field frame, metres). Each is compared
+with the row's continuation predicted by the heads accepted before it (``row_model``: a line
+for straight jittered rows and a recency-weighted quadratic for bends; the nearer of the two
+counts). A candidate is accepted for good when
+
+* its lateral distance from the prediction is within ``gate_m``, or
+* it is within ``wide_gate_m`` and sits on the plant-spacing grid after the last head (within
+  ``spacing_tolerance`` of a spacing): a lateral step of a replanted stretch, a bend sharper
+  than the prediction. Weeds between heads are off the grid;
+
+with no head accepted yet the first is judged against the harvest unit tip's line
+(``initial_gate_m``). Candidates closer than ``min_spacing_m`` along the row cannot both be
+heads: the one nearer to the prediction wins, and an accepted head is only replaced by a
+candidate nearer by more than ``switch_margin_m`` (no flip-flopping target). Rejected tracks
+are looked at again next step. ``row_like_rejections`` tells the controller which refused
+candidates still look like the row's next plant (on the spacing grid): heads it cannot follow.
 """
 
 from __future__ import annotations
@@ -19,35 +27,37 @@ import numpy as np
 
 from ..params import param
 from ..perception.tracking import Track
+from .row_model import fit_row, plant_spacing, quadratic_prediction, spacing_phase
+
+__all__ = ["RowGate", "RowGateParams", "fit_row"]
 
 
 @dataclass(frozen=True)
 class RowGateParams:
-    gate_m: float = param(0.10, "max lateral distance of a new head from the fitted row, m",
+    gate_m: float = param(0.10, "max lateral distance of a new head from the predicted row, m",
                           0.001, 1.0)
-    initial_gate_m: float = param(0.12, "max lateral distance of the first head from the "
+    wide_gate_m: float = param(0.16, "... for a head on the plant-spacing grid (a lateral step "
+                               "or a sharp bend), m", 0.001, 1.0)
+    spacing_tolerance: float = param(0.2, "a head within this fraction of a plant spacing of "
+                                     "the spacing grid is on it", 0.0, 0.5)
+    initial_gate_m: float = param(0.14, "max lateral distance of the first head from the "
                                   "harvest unit tip's line, m", 0.001, 1.0)
     history: int = param(6, "accepted heads the row line is fitted to", 2, 100)
     min_spacing_m: float = param(0.12, "heads closer than this along the row are one too many, "
                                  "m", 0.0, 5.0)
+    switch_margin_m: float = param(0.01, "an accepted head is replaced by a candidate beside it "
+                                   "only if that one is nearer the row by more than this, m",
+                                   0.0, 1.0)
     slope_prior_m2: float = param(0.5, "ridge weight pulling the fitted row direction towards "
                                   "the y axis (a few jittered heads say little about it), m^2",
                                   0.0, 100.0)
-
-
-def fit_row(points: np.ndarray, slope_prior_m2: float = 0.0) -> tuple[float, float] | None:
-    """Row line x = a + s * y through (n, 2) points by ridge-regularised least squares:
-    min sum (x - a - s y)^2 + slope_prior_m2 * s^2. None for fewer than 2 points or no spread
-    along y (and no prior)."""
-    if len(points) < 2:
-        return None
-    y, x = points[:, 1], points[:, 0]
-    ym = y.mean()
-    var = float(((y - ym) ** 2).sum()) + slope_prior_m2
-    if var < 1e-6:
-        return None
-    s = float(((y - ym) * (x - x.mean())).sum() / var)
-    return float(x.mean() - s * ym), s
+    bend_history: int = param(5, "accepted heads the bend (quadratic) prediction uses", 3, 100)
+    bend_memory_m: float = param(0.5, "distance over which older heads' weight in the bend "
+                                 "prediction falls by e, m", 0.01, 100.0)
+    curvature_sigma_per_m: float = param(2.0, "prior spread of the row's curvature (1 / radius) "
+                                         "in the bend prediction, 1/m", 0.001, 100.0)
+    jitter_m: float = param(0.01, "heads' lateral scatter about the row assumed by the bend "
+                            "prediction, m", 0.0001, 1.0)
 
 
 class RowGate:
@@ -57,6 +67,8 @@ class RowGate:
         self.params = params or RowGateParams()
         self._accepted: dict[int, tuple[float, float]] = {}  # id -> last known (x, y)
         self._rejected_ids: set[int] = set()
+        self.replaced = 0  # accepted heads given up for a candidate nearer the row
+        self.last_rejected: list[Track] = []  # refused in the last select()
 
     @property
     def rejected(self) -> int:
@@ -73,38 +85,115 @@ class RowGate:
         pts = self.history_points()
         return fit_row(pts[-self.params.history:], self.params.slope_prior_m2)
 
-    def _predict(self, y: float, tip_x: float) -> tuple[float, float]:
+    # -- predictions ------------------------------------------------------------------------
+    def predictions(self, y: float, before: np.ndarray) -> list[float]:
+        """Predicted row x at ``y`` from the accepted heads ``before`` (sorted by y): the
+        line's and, with enough heads, the bend's (empty with no head)."""
         p = self.params
-        pts = self.history_points()
-        pts = pts[pts[:, 1] < y][-p.history:]
-        line = fit_row(pts, p.slope_prior_m2)
-        if line is not None:
-            return line[0] + line[1] * y, p.gate_m
-        if len(pts):
-            return float(pts[-1, 0]), p.gate_m
-        return tip_x, p.initial_gate_m
+        if not len(before):
+            return []
+        line = fit_row(before[-p.history:], p.slope_prior_m2)
+        out = [line[0] + line[1] * y] if line is not None else [float(before[-1, 0])]
+        bend = quadratic_prediction(before[-p.bend_history:], y, p.bend_memory_m, 0.5,
+                                    0.5 * p.curvature_sigma_per_m, p.jitter_m)
+        if bend is not None:
+            out.append(bend)
+        return out
 
+    def predict(self, y: float) -> float | None:
+        """The row's x at ``y`` from every accepted head before it: the bend prediction where
+        there is one (it extrapolates curvature), else the line; None with no head."""
+        pts = self.history_points()
+        preds = self.predictions(y, pts[pts[:, 1] < y])
+        return preds[-1] if preds else None
+
+    def slope_at(self, y: float) -> float:
+        """The row's direction dx/dy up to ``y``: the slope of the least-squares line through
+        the last ``history`` accepted heads (no prior: on a curve it is the chord's), 0 with
+        fewer than two heads. Smooth on purpose: it aims the reference's end, not a head."""
+        pts = self.history_points()
+        line = fit_row(pts[pts[:, 1] < y + 1e-9][-max(3, self.params.history // 2):])
+        return 0.0 if line is None else line[1]
+
+    def _innovation(self, t: Track, pts: np.ndarray, tip_x: float) -> tuple[float, float,
+                                                                           bool]:
+        """(lateral distance from the nearer prediction, its gate, on the spacing grid)."""
+        p = self.params
+        before = pts[pts[:, 1] < t.y - p.min_spacing_m] if len(pts) else pts
+        preds = self.predictions(t.y, before)
+        if not preds:
+            return abs(t.x - tip_x), p.initial_gate_m, False
+        d = min(abs(t.x - x) for x in preds)
+        spacing = plant_spacing(before[:, 1], p.min_spacing_m)
+        on_grid = spacing is not None and spacing_phase(t.y, float(before[-1, 1]),
+                                                        spacing) <= p.spacing_tolerance
+        return d, (p.wide_gate_m if on_grid else p.gate_m), on_grid
+
+    def _score(self, t: Track, pts: np.ndarray, tip_x: float) -> float:
+        """How far ``t`` lies from the row, to choose between close candidates: the distance
+        from the nearer prediction; while fewer than two heads say where the row goes, from
+        the mean of the last head's x and the harvest unit tip's line (the vehicle's own path
+        as a prior)."""
+        p = self.params
+        before = pts[pts[:, 1] < t.y - p.min_spacing_m] if len(pts) else pts
+        preds = self.predictions(t.y, before)
+        if len(before) < 2:
+            return abs(t.x - float(np.mean([*preds, tip_x])))
+        return min(abs(t.x - x) for x in preds)
+
+    # -- selection --------------------------------------------------------------------------
     def select(self, confirmed: list[Track], tip_x: float) -> list[Track]:
         """The accepted heads among ``confirmed`` (sorted by y); updates the gate's state."""
         p = self.params
         ordered = sorted(confirmed, key=lambda t: t.y)
-        out = [t for t in ordered if t.id in self._accepted]
-        for t in out:
-            self._accepted[t.id] = (t.x, t.y)
+        for t in ordered:
+            if t.id in self._accepted:
+                self._accepted[t.id] = (t.x, t.y)
+        by_id = {t.id: t for t in ordered}
+        rejected: list[Track] = []
         for t in ordered:
             if t.id in self._accepted:
                 continue
-            x_pred, gate = self._predict(t.y, tip_x)
-            clash = any(abs(o.y - t.y) < p.min_spacing_m for o in out)
-            if abs(t.x - x_pred) <= gate and not clash:
-                self._accepted[t.id] = (t.x, t.y)
-                self._rejected_ids.discard(t.id)
-                out.append(t)
-            else:
-                self._rejected_ids.add(t.id)
-        out.sort(key=lambda t: t.y)
+            pts = self.history_points()
+            d, gate, _ = self._innovation(t, pts, tip_x)
+            taken = [i for i, (_, y) in self._accepted.items() if abs(y - t.y) < p.min_spacing_m]
+            rivals = [by_id[i] for i in taken if i in by_id]
+            if d > gate or len(rivals) < len(taken):  # off the row, or its slot is settled
+                rejected.append(t)
+                continue
+            if rivals:
+                best = min(rivals, key=lambda r: self._score(r, pts, tip_x))
+                if self._score(t, pts, tip_x) < self._score(best, pts, tip_x) - \
+                        p.switch_margin_m:
+                    for r in rivals:  # the candidate is nearer the row: it is the head
+                        del self._accepted[r.id]
+                        self._rejected_ids.add(r.id)
+                        rejected.append(r)
+                    self.replaced += 1
+                else:
+                    rejected.append(t)
+                    continue
+            self._accepted[t.id] = (t.x, t.y)
+            self._rejected_ids.discard(t.id)
+        rejected = [t for t in rejected if t.id not in self._accepted]
+        self._rejected_ids.update(t.id for t in rejected)
+        self.last_rejected = rejected
         self._trim()
-        return out
+        return [t for t in ordered if t.id in self._accepted]
+
+    def row_like_rejections(self, tracks: list[Track]) -> list[Track]:
+        """Those of ``tracks`` (refused candidates) that sit on the spacing grid after the
+        last accepted head, or any when the spacing is not known yet: a row the gate could not
+        follow, rather than weeds between heads."""
+        p = self.params
+        pts = self.history_points()
+        ys = pts[:, 1]
+        loose = [t for t in tracks if not len(ys) or np.abs(ys - t.y).min() >= p.min_spacing_m]
+        spacing = plant_spacing(ys, p.min_spacing_m) if len(ys) else None
+        if spacing is None:
+            return loose  # beside an accepted head it lost to that head, else row-like
+        y_last = float(ys[-1])
+        return [t for t in loose if spacing_phase(t.y, y_last, spacing) <= p.spacing_tolerance]
 
     def _trim(self) -> None:
         keep = 4 * self.params.history

@@ -68,7 +68,7 @@ def mpc_status(node_name: str, status: str, command: str, stats: Any, gate_rejec
                solve: Mapping[str, float]) -> DiagStatus:
     """The controller: ``stats`` is a ``ControllerStats``; ``rejected`` the node's refused
     inputs per reason; ``extra`` the node's own counters (stale periods, overruns ...)."""
-    if status.startswith("stale") or status == "invalid_pose":
+    if status.startswith("stale") or status in ("invalid_pose", "row_lost"):
         level = ERROR
     elif status == "waiting" or int(extra.get("recent_problems", 0)) > 0:
         level = WARN  # not started yet, or new deadline misses / refused inputs since last
@@ -82,6 +82,7 @@ def mpc_status(node_name: str, status: str, command: str, stats: Any, gate_rejec
         "detections_per_frame": stats.detections / frames,
         "nonfinite_detections": stats.nonfinite_detections, "invalid_poses": stats.invalid_poses,
         "outside_window": stats.outside_window,
+        "row_lost_steps": stats.row_lost_steps,
         "row_gate_rejected": gate_rejected, "rejected_inputs": sum(rejected.values()),
     }
     values.update(solve)
@@ -89,6 +90,7 @@ def mpc_status(node_name: str, status: str, command: str, stats: Any, gate_rejec
     values.update(extra)
     message = {"tracking": "tracking the row", "blind": "no head in view, following the row",
                "end_of_row": "end of row: STOP", "invalid_pose": "invalid pose: STOP",
+               "row_lost": "row lost: heads in view that the row gate refuses: STOP",
                "stale_odom": "odometry stale: STOP", "stale_detections":
                "detections stale: STOP", "waiting": "waiting for odometry and detections: STOP"
                }.get(status, status)

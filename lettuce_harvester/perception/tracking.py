@@ -25,8 +25,9 @@ from ..params import param
 class TrackingParams:
     """Association and life-cycle settings of the head tracker."""
 
-    assoc_radius_m: float = param(0.06, "gate for associating a detection to a track, m",
-                                  0.001, 1.0)
+    assoc_radius_m: float = param(0.02, "gate for associating a detection to a track (and "
+                                  "for merging two tracks); below the distance of a weed "
+                                  "beside a head, above the detection noise, m", 0.001, 1.0)
     confirm_hits: int = param(8, "hits before a track counts as a head", 1, 1000)
     confirm_ratio: float = param(0.6, "... and the share of its in-view frames it was hit in "
                                  "(a spurious blob recurring nearby by chance is not)", 0.0, 1.0)

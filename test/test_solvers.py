@@ -3,6 +3,8 @@ penalty on >= 200 random and closed-loop instances; the paper's method is a heur
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 from solver_instances import closed_loop_problems, random_problems
@@ -61,3 +63,32 @@ def test_other_horizons_and_factory() -> None:
             EnumerationSolver(p.hessian).solve(p).objective, abs=1e-9)
     with pytest.raises(ValueError, match="unknown solver"):
         make_solver("cplex", np.eye(3))
+
+
+def _cyclic_garbage(solve, items) -> int:  # noqa: ANN001
+    """Objects the solves leave in reference cycles (what only the cyclic GC can free)."""
+    solve(*items[0])  # warm up: lazily built caches are not garbage
+    gc.collect()
+    flags = gc.get_debug()
+    gc.set_debug(gc.DEBUG_SAVEALL)  # keep what a collection finds, to count it
+    try:
+        gc.garbage.clear()
+        for p, warm in items:
+            solve(p, warm)
+        gc.collect()
+        return len(gc.garbage)
+    finally:
+        gc.set_debug(flags)
+        gc.garbage.clear()
+
+
+@pytest.mark.parametrize("name", ["sphere", "neighbourhood", "enumeration"])
+def test_solvers_leave_no_cyclic_garbage(name: str) -> None:
+    """A solve frees everything it allocates by reference counting: no cycles, so it never
+    triggers the cyclic collector's pauses in the control loop (it used to leave 41 objects
+    per sphere-decoder solve). Cold, warm and budget-limited solves alike."""
+    probs = random_problems(6 if name == "enumeration" else 40, 0.2, seed=21)
+    solver = make_solver(name, probs[0].hessian)
+    items = [(p, None) for p in probs[::2]] + [(p, np.zeros(13)) for p in probs[1::2]]
+    assert _cyclic_garbage(lambda p, w: solver.solve(p, w, 0.02), items) == 0
+    assert _cyclic_garbage(lambda p, w: solver.solve(p, w, 1e-6), items) == 0

@@ -16,6 +16,12 @@ with or without the penalty. Children are visited best-first (Schnorr-Euchner) f
 incumbent given by the warm-start candidates (the previous solution, its shift, the rounded
 relaxation), which keeps the tree small; a cold start (no warm start) also polishes it by local
 search, which on warm-started closed-loop problems costs more than the nodes it saves.
+
+The search is an iterative depth-first loop over buffers preallocated per solver (flat lists
+of floats and ints, indexed 3 * level + child): no recursion, no closure, no per-node tuple or
+list. A solve leaves no reference cycle behind, so it never feeds the cyclic garbage collector
+(whose collections, triggered by such garbage, used to add pauses of milliseconds to control
+steps); ``test_solvers.py`` checks that every solver leaves zero cyclic garbage.
 """
 
 from __future__ import annotations
@@ -29,12 +35,11 @@ from ..cost import DiscreteProblem
 from .base import SolveResult, best_of, local_search, warm_candidates
 from .box_qp import BoxQP
 
-_VALUES = (-1.0, 0.0, 1.0)
-
 
 class SphereDecoder:
     """Exact minimiser over {-1, 0, 1}^N; stops at ``max_nodes`` or the time budget with the
-    best sequence found so far (then ``optimal`` is False)."""
+    best sequence found so far (then ``optimal`` is False). One instance serves one thread at
+    a time (its search buffers are reused by every solve)."""
 
     def __init__(self, hessian: np.ndarray, max_nodes: int = 200_000, **_: object) -> None:
         h = np.asarray(hessian, dtype=float)
@@ -47,6 +52,16 @@ class SphereDecoder:
         self._t_diag = [float(t[i, i]) for i in range(n)]
         self._h = h
         self._relax = BoxQP(h)  # remembers the last active set: the usual warm start
+        # Search buffers, overwritten by every solve. Child j of level l is at 3 l + j.
+        self._x = [0.0] * n  # the centre
+        self._lin = [0.0] * (3 * n)  # linear term of input l at value j - 1
+        self._tail = [0.0] * (n + 1)  # tail[l] = sum_{i >= l} min_j lin[3 i + j]
+        self._u = [0.0] * n  # the current partial sequence
+        self._d = [0.0] * n  # u - x for decided inputs
+        self._best_u = [0.0] * n  # the incumbent
+        self._cost = [0.0] * (3 * n)  # cost so far of input l at value j - 1
+        self._order = [0] * (3 * n)  # the children of level l, cheapest first
+        self._next = [0] * n  # next child (rank in _order) to try per level
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
@@ -59,59 +74,102 @@ class SphereDecoder:
         u0, f0 = best_of(problem, warm_candidates(problem, warm_start, x_arr))
         if warm_start is None:  # cold start: polish the incumbent (a tighter initial radius)
             u0, f0, _ = local_search(problem, u0)
-        # Linear terms per input and value; the cheapest value bounds an undecided input.
-        lin = [[float(grad_arr[i] * (v - x_arr[i])) for v in _VALUES] for i in range(n)]
-        tail = [0.0] * (n + 1)  # tail[l] = sum_{i >= l} min_v lin[i][v]
+        x, lin, tail = self._x, self._lin, self._tail
+        x[:] = x_arr.tolist()
+        grad = grad_arr.tolist()
+        acc = 0.0
         for i in range(n - 1, -1, -1):
-            tail[i] = tail[i + 1] + min(lin[i])
-        x = [float(v) for v in x_arr]
+            gi, xi, k = grad[i], x[i], 3 * i
+            lo = gi * (-1.0 - xi)
+            mid = gi * (0.0 - xi)
+            hi = gi * (1.0 - xi)
+            lin[k] = lo
+            lin[k + 1] = mid
+            lin[k + 2] = hi
+            acc += min(lo, mid, hi)  # the cheapest value bounds an undecided input
+            tail[i] = acc
         w = float(problem.switch_weight)
         t_rows, t_diag = self._t_rows, self._t_diag
         deadline = (time.perf_counter() + time_budget_s) if time_budget_s else math.inf
         max_nodes = self.max_nodes
+        u, d, best_u = self._u, self._d, self._best_u
+        cost, order, nxt = self._cost, self._order, self._next
+        best_u[:] = u0.tolist()
 
         # Work in f - f(x); accept only strict improvements beyond rounding noise.
-        best = [f0 - f_x - 1e-9 * (1.0 + abs(f0))]
-        u_init = list(u0)
-        best_u = [u_init]
-        u = [0.0] * n
-        d = [0.0] * n  # u - x for decided inputs
-        nodes = [0]
-        stopped = [False]
-
-        def search(level: int, partial: float, prev: float) -> None:
+        best = f0 - f_x - 1e-9 * (1.0 + abs(f0))
+        improved = stopped = False
+        nodes = 0
+        last = n - 1
+        level, partial, prev = 0, 0.0, float(problem.u_prev)
+        while True:
+            # Expand ``level``: the cost so far of each value given u[0..level-1].
             row = t_rows[level]
             e = 0.0
             for m in range(level):
                 e += row[m] * d[m]
-            tl, xl, ll, rest = t_diag[level], x[level], lin[level], tail[level + 1]
-            kids = []
-            for j in range(3):
-                v = _VALUES[j]
-                r = tl * (v - xl) + e
-                kids.append((partial + ll[j] + 0.5 * r * r + w * abs(v - prev), v))
-            kids.sort()
-            for cost, v in kids:
-                if cost + rest >= best[0]:
-                    return
-                nodes[0] += 1
-                u[level] = v
-                if level == n - 1:
-                    best[0] = cost
-                    best_u[0] = u.copy()
+            tl, xl, k = t_diag[level], x[level], 3 * level
+            r = tl * (-1.0 - xl) + e
+            c0 = partial + lin[k] + 0.5 * r * r + w * abs(-1.0 - prev)
+            r = tl * (0.0 - xl) + e
+            c1 = partial + lin[k + 1] + 0.5 * r * r + w * abs(0.0 - prev)
+            r = tl * (1.0 - xl) + e
+            c2 = partial + lin[k + 2] + 0.5 * r * r + w * abs(1.0 - prev)
+            cost[k] = c0
+            cost[k + 1] = c1
+            cost[k + 2] = c2
+            # Cheapest first, a stable sort: equal costs keep the lower value first.
+            if c0 <= c1:
+                if c1 <= c2:
+                    a, b, c = 0, 1, 2
+                elif c0 <= c2:
+                    a, b, c = 0, 2, 1
+                else:
+                    a, b, c = 2, 0, 1
+            elif c0 <= c2:
+                a, b, c = 1, 0, 2
+            elif c1 <= c2:
+                a, b, c = 1, 2, 0
+            else:
+                a, b, c = 2, 1, 0
+            order[k] = a
+            order[k + 1] = b
+            order[k + 2] = c
+            nxt[level] = 0
+            # The next child that can still beat the incumbent, backing up when a level is
+            # exhausted or pruned (its children are sorted, so the rest cannot do better).
+            while level >= 0:
+                k = 3 * level
+                j = nxt[level]
+                if j == 3:
+                    level -= 1
                     continue
-                if nodes[0] >= max_nodes or (nodes[0] & 255 == 0
-                                             and time.perf_counter() > deadline):
-                    stopped[0] = True
-                    return
-                d[level] = v - xl
-                search(level + 1, cost, v)
-                if stopped[0]:
-                    return
+                o = order[k + j]
+                c = cost[k + o]
+                if c + tail[level + 1] >= best:
+                    level -= 1
+                    continue
+                nxt[level] = j + 1
+                nodes += 1
+                v = o - 1.0
+                u[level] = v
+                if level == last:
+                    best = c
+                    best_u[:] = u
+                    improved = True
+                    continue
+                if nodes >= max_nodes or (nodes & 255 == 0 and time.perf_counter() > deadline):
+                    stopped = True
+                    level = -1
+                    break
+                d[level] = v - x[level]
+                partial, prev = c, v
+                level += 1
+                break
+            if level < 0:
+                break
 
-        search(0, 0.0, float(problem.u_prev))
-        improved = best_u[0] is not u_init
         # The search tracks the objective exactly (relative to f(x)); no re-evaluation needed.
-        objective = f_x + best[0] if improved else f0
-        return SolveResult(np.asarray(best_u[0], dtype=np.int8), objective, nodes[0],
-                           optimal=not stopped[0], budget_exceeded=stopped[0])
+        objective = f_x + best if improved else f0
+        return SolveResult(np.array(best_u, dtype=np.int8), objective, nodes,
+                           optimal=not stopped, budget_exceeded=stopped)

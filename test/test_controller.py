@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -86,6 +87,19 @@ def test_solve_over_budget_is_a_counted_deadline_miss() -> None:
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
     assert c.stats.solves == 12
     assert c.stats.budget_exceeded >= 1 and c.stats.deadline_misses >= c.stats.budget_exceeded
+    assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
+
+
+def test_enumeration_in_the_loop_keeps_the_time_budget() -> None:
+    """mpc.time_budget_s reaches every solver: enumeration at N = 16 (about 0.6 s per full
+    solve) with a 1 ms budget returns a flagged, counted best-so-far command at once."""
+    c = RowController(MpcParams(solver="enumeration", horizon_steps=16, time_budget_s=0.001))
+    t0 = time.perf_counter()
+    for k in range(10):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0]])))
+    assert time.perf_counter() - t0 < 2.0  # 10 steps; a full solve each would take ~6 s
+    assert c.stats.solves == 10 and c.stats.budget_exceeded == 10
+    assert c.stats.deadline_misses == 10 and not out.plan.result.optimal
     assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 
 

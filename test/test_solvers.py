@@ -4,11 +4,13 @@ penalty on >= 200 random and closed-loop instances; the paper's method is a heur
 from __future__ import annotations
 
 import gc
+import time
 
 import numpy as np
 import pytest
 from solver_instances import closed_loop_problems, random_problems
 
+from lettuce_harvester.control.cost import DiscreteProblem
 from lettuce_harvester.control.solvers import (
     EnumerationSolver,
     NeighbourhoodSolver,
@@ -54,6 +56,46 @@ def test_budget_exceeded_returns_the_incumbent_flagged() -> None:
     assert r.budget_exceeded and not r.optimal
     assert set(np.unique(r.u)) <= {-1, 0, 1} and len(r.u) == 13
     assert r.objective == pytest.approx(p.objective(r.u))
+
+
+def _valid(r, p: DiscreteProblem) -> bool:  # noqa: ANN001
+    return (len(r.u) == p.n and set(np.unique(r.u)) <= {-1, 0, 1}
+            and r.objective == pytest.approx(p.objective(r.u)))
+
+
+def test_enumeration_honours_its_time_budget() -> None:
+    """N = 16 (43 M sequences, about 0.6 s): a 1 ms budget returns within a few ms (bound
+    generous for a loaded machine) with a valid sequence, flagged; a large one finds the exact
+    optimum."""
+    p = random_problems(1, 0.2, seed=3, horizon=16)[0]
+    en = EnumerationSolver(p.hessian)
+    t0 = time.perf_counter()
+    r = en.solve(p, np.zeros(16), 0.001)
+    assert time.perf_counter() - t0 < 0.2
+    assert r.budget_exceeded and not r.optimal and _valid(r, p)
+    assert r.objective <= p.objective(np.zeros(16)) + 1e-12  # never worse than the warm start
+    full = en.solve(p, None, 60.0)
+    assert full.optimal and not full.budget_exceeded and full.nodes == 3 ** 16
+    assert full.objective == pytest.approx(SphereDecoder(p.hessian).solve(p).objective, abs=1e-9)
+
+
+def test_sphere_decoder_and_paper_method_honour_the_time_budget() -> None:
+    """A hard instance (N = 30, ill-conditioned: thousands of nodes) under a 1 ms budget
+    returns quickly, flagged; the paper's local search stops at its deadline too."""
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(30, 30))
+    h = a.T @ a / 30 + 0.01 * np.eye(30)
+    p = DiscreteProblem(h, 0.3 * rng.normal(size=30), 0.0, 0)
+    sd = SphereDecoder(h, max_nodes=10**8)
+    t0 = time.perf_counter()
+    r = sd.solve(p, None, 0.001)
+    assert time.perf_counter() - t0 < 0.2
+    assert r.budget_exceeded and not r.optimal and _valid(r, p)
+    assert sd.solve(p).optimal
+    nb = NeighbourhoodSolver(h)
+    r = nb.solve(p, None, 1e-9)
+    assert r.budget_exceeded and _valid(r, p)
+    assert not nb.solve(p).budget_exceeded
 
 
 def test_other_horizons_and_factory() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -21,10 +23,17 @@ class SolveResult:
     budget_exceeded: bool = False  # the search stopped at its node or time budget
 
 
+def deadline_of(time_budget_s: float | None) -> float:
+    """The ``time.perf_counter()`` value at which a solve started now runs out of budget."""
+    return time.perf_counter() + time_budget_s if time_budget_s else math.inf
+
+
 class Solver(Protocol):
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
-        """Minimise ``problem``; ``warm_start`` is a (N,) guess such as the last solution."""
+        """Minimise ``problem``; ``warm_start`` is a (N,) guess such as the last solution.
+        Past ``time_budget_s`` (None: no limit) return the best sequence found so far with
+        ``budget_exceeded`` set; a solve should leave no reference cycles behind."""
 
 
 def warm_candidates(problem: DiscreteProblem, warm_start: np.ndarray | None,
@@ -49,10 +58,12 @@ def best_of(problem: DiscreteProblem, cands: np.ndarray) -> tuple[np.ndarray, fl
     return cands[i].copy(), float(vals[i])
 
 
-def local_search(problem: DiscreteProblem, u: np.ndarray, max_moves: int = 64) -> tuple[
-        np.ndarray, float, int]:
+def local_search(problem: DiscreteProblem, u: np.ndarray, max_moves: int = 64,
+                 deadline: float = math.inf) -> tuple[np.ndarray, float, int]:
     """Best-improvement descent over single-input changes (any new level, switching penalty
-    included); returns (u, objective, moves evaluated). The paper's "neighbourhood" step."""
+    included); returns (u, objective, moves evaluated). The paper's "neighbourhood" step.
+    Stops early (with the best sequence so far) once ``time.perf_counter()`` passes
+    ``deadline``, checked after each move."""
     h, w = problem.hessian, problem.switch_weight
     u = np.asarray(u, dtype=float).copy()
     diag = np.diag(h)
@@ -77,4 +88,6 @@ def local_search(problem: DiscreteProblem, u: np.ndarray, max_moves: int = 64) -
             break
         u[best_i] += best_d
         grad += best_d * h[:, best_i]
+        if time.perf_counter() > deadline:
+            break
     return u, problem.objective(u), evaluated

@@ -4,20 +4,25 @@ Sequences are split into a head (the first N - m inputs, looped over) and a tail
 m <= 10 inputs, all 3^m at once). The tail's quadratic part and its internal switching count
 depend only on H, so they are computed once per solver; per head only a (3^m, m) matrix-vector
 product remains. Every sequence is still evaluated exactly.
+
+The time budget is checked once per head, i.e. every 3^m (59,049 for N >= 10) sequences, about
+a millisecond: a solve over its budget returns the best sequence so far (at least one head's
+block, and never worse than the warm-start candidates), flagged ``budget_exceeded``.
 """
 
 from __future__ import annotations
 
 import itertools
+import time
 
 import numpy as np
 
 from ..cost import DiscreteProblem
-from .base import SolveResult
+from .base import SolveResult, best_of, deadline_of, warm_candidates
 
 
 class EnumerationSolver:
-    """Evaluates every sequence (N <= 16: 43 M sequences at most)."""
+    """Evaluates every sequence (N <= 16: 43 M sequences at most), within the time budget."""
 
     MAX_N = 16
 
@@ -43,8 +48,16 @@ class EnumerationSolver:
         n, m, h, g, w = self.n, self._m, self._h, problem.linear, problem.switch_weight
         k = n - m
         tail = self._tail
-        best_val, best_u = np.inf, None
-        for hd in self._heads:
+        deadline = deadline_of(time_budget_s)
+        # The incumbent: what an early stop returns if no block beats it.
+        best_u, best_val = best_of(problem, warm_candidates(problem, warm_start))
+        stopped = False
+        evaluated = 0
+        for hi, hd in enumerate(self._heads):
+            if hi and time.perf_counter() > deadline:
+                stopped = True
+                break
+            evaluated += len(tail)
             # 1/2 u'Hu + g'u with u = [hd, t]
             lin_t = g[k:] + (h[k:, :k] @ hd if k else 0.0)
             vals = self._tail_quad.copy()
@@ -62,6 +75,5 @@ class EnumerationSolver:
             if vals[i] < best_val:
                 best_val = float(vals[i])
                 best_u = np.concatenate((hd, tail[i]))
-        assert best_u is not None
-        return SolveResult(best_u.astype(np.int8), problem.objective(best_u), 3 ** n,
-                           optimal=True)
+        return SolveResult(best_u.astype(np.int8), problem.objective(best_u), evaluated,
+                           optimal=not stopped, budget_exceeded=stopped)

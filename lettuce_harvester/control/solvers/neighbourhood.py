@@ -8,10 +8,12 @@ delta * grad_i + delta^2 H_ii / 2, plus the switching-penalty change). Not guara
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..cost import DiscreteProblem
-from .base import SolveResult, local_search
+from .base import SolveResult, deadline_of, local_search
 
 
 class NeighbourhoodSolver:
@@ -34,6 +36,8 @@ class NeighbourhoodSolver:
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
-        u0 = np.rint(self.relaxed(problem, warm_start))
-        u, val, evaluated = local_search(problem, u0, self.max_moves)
-        return SolveResult(u.astype(np.int8), val, evaluated + 1, optimal=False)
+        deadline = deadline_of(time_budget_s)
+        u0 = np.rint(self.relaxed(problem, warm_start))  # a fixed, small number of iterations
+        u, val, evaluated = local_search(problem, u0, self.max_moves, deadline)
+        return SolveResult(u.astype(np.int8), val, evaluated + 1, optimal=False,
+                           budget_exceeded=time.perf_counter() > deadline)

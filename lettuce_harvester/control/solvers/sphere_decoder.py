@@ -26,13 +26,12 @@ steps); ``test_solvers.py`` checks that every solver leaves zero cyclic garbage.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
 from ..cost import DiscreteProblem
-from .base import SolveResult, best_of, local_search, warm_candidates
+from .base import SolveResult, best_of, deadline_of, local_search, warm_candidates
 from .box_qp import BoxQP
 
 
@@ -65,6 +64,7 @@ class SphereDecoder:
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
+        deadline = deadline_of(time_budget_s)
         n, h, g = self.n, self._h, problem.linear
         # Consecutive problems differ little, so the last active set is usually right already.
         # Any x in the box keeps the search exact.
@@ -73,7 +73,7 @@ class SphereDecoder:
         f_x = float(0.5 * x_arr @ h @ x_arr + g @ x_arr)
         u0, f0 = best_of(problem, warm_candidates(problem, warm_start, x_arr))
         if warm_start is None:  # cold start: polish the incumbent (a tighter initial radius)
-            u0, f0, _ = local_search(problem, u0)
+            u0, f0, _ = local_search(problem, u0, deadline=deadline)
         x, lin, tail = self._x, self._lin, self._tail
         x[:] = x_arr.tolist()
         grad = grad_arr.tolist()
@@ -90,7 +90,6 @@ class SphereDecoder:
             tail[i] = acc
         w = float(problem.switch_weight)
         t_rows, t_diag = self._t_rows, self._t_diag
-        deadline = (time.perf_counter() + time_budget_s) if time_budget_s else math.inf
         max_nodes = self.max_nodes
         u, d, best_u = self._u, self._d, self._best_u
         cost, order, nxt = self._cost, self._order, self._next

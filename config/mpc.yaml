@@ -33,6 +33,8 @@ mpc_controller:
       max_misses_confirmed: 50
       smoothing_window: 50
       drop_behind_m: 0.1
+      max_detections_per_frame: 64  # the nearest the tip are used; the rest counted, dropped
+      max_tracks: 128            # beyond, the weakest unconfirmed tracks are dropped
     row_gate:
       gate_m: 0.1                # max distance of a new head from the fitted row, m
       initial_gate_m: 0.12       # ... of the first head from the tip's line, m

@@ -67,6 +67,29 @@ def test_detections_outside_the_window_are_counted_not_used() -> None:
     assert c.tracker.tracks == [] and c.stats.outside_window == 80
 
 
+def test_a_flooded_frame_uses_at_most_the_cap_and_counts_the_rest() -> None:
+    """10,000 detections in one frame (a sensor fault): the tracker gets the
+    tracking.max_detections_per_frame (64) nearest the tip, the rest are counted; a head near
+    the tip is still tracked."""
+    c = RowController()
+    cap = c.tracker.params.max_detections_per_frame
+    assert cap == 64
+    rng = np.random.default_rng(2)
+    for k in range(12):
+        flood = rng.uniform([-0.1, 1.15], [0.1, 1.35], (10000, 2))  # inside the window
+        pts = np.vstack((flood, [[0.05, 1.0]], [[np.nan, 1.0]]))
+        out = c.step(0.04 * k, START, Detections(0.04 * k, pts))
+        if k == 0:
+            assert len(c.tracker.tracks) <= cap  # one new track per detection used, at most
+    assert c.stats.detections == 12 * cap
+    assert c.stats.detections_dropped == 12 * (10001 - cap)
+    assert c.stats.nonfinite_detections == 12 and c.stats.outside_window == 0
+    assert len(c.tracker.tracks) <= c.tracker.params.max_tracks
+    assert out.status == "tracking" and len(out.heads) >= 1
+    assert any(abs(t.x - 0.35) < 1e-6 and abs(t.y - (-1.35 + 1.0)) < 1e-6
+               for t in c.tracker.confirmed())
+
+
 def test_latency_prediction_uses_the_commands_already_sent() -> None:
     """With 80 ms delay the pose is predicted over the two commands in flight."""
     c = RowController(MpcParams(actuator_delay_s=0.08))

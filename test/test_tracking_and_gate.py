@@ -50,6 +50,32 @@ def test_non_finite_detections_are_dropped_and_counted() -> None:
     assert tr.rejected_nonfinite == 2 and len(tr.tracks) == 1
 
 
+def test_a_frame_uses_at_most_the_cap_nearest_first() -> None:
+    """Beyond max_detections_per_frame the nearest ahead (lowest y) are used, in the frame's
+    order, ties in the frame's order; the rest are counted."""
+    tr = HeadTracker(TrackingParams(max_detections_per_frame=5, assoc_radius_m=0.01))
+    y = np.array([1.9, 1.0, 1.5, 1.1, 1.1, 1.3, 1.1, 1.2, 1.1])
+    tr.update(0.0, np.column_stack((0.1 * np.arange(9), y)), POSE)
+    assert [(round(t.x, 3), t.y) for t in tr.tracks] == [
+        (0.1, 1.0), (0.3, 1.1), (0.4, 1.1), (0.6, 1.1), (0.8, 1.1)]
+    assert tr.dropped_over_cap == 4
+    tr.update(0.04, np.array([[0.0, 1.0], [np.nan, 1.0]]), POSE)  # under the cap: all used
+    assert tr.dropped_over_cap == 4 and tr.rejected_nonfinite == 1
+
+
+def test_tracks_are_bounded_under_a_flood_with_a_tiny_gate() -> None:
+    """With a 1 mm gate nothing merges: a flood would pile up tracks; the weakest beyond
+    max_tracks go (counted), a confirmed head stays."""
+    rng = np.random.default_rng(4)
+    tr = HeadTracker(TrackingParams(assoc_radius_m=0.001, confirm_hits=3, max_tracks=20))
+    for k in range(30):
+        pts = np.vstack(([0.0, 1.0], rng.uniform([-0.15, 0.9], [0.15, 1.3], (50, 2))))
+        tr.update(0.04 * k, pts, POSE, lambda p: np.zeros(len(p), dtype=bool))  # none in view
+        assert len(tr.tracks) <= 20
+    assert tr.dropped_tracks > 0
+    assert [(t.x, t.y) for t in tr.confirmed()] == [(0.0, 1.0)]
+
+
 def test_duplicate_tracks_of_one_head_are_merged() -> None:
     """A blob next to a head splits its detections; the two tracks fold into one."""
     tr = HeadTracker(TrackingParams(assoc_radius_m=0.06))

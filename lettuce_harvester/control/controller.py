@@ -55,6 +55,7 @@ class ControllerStats:
     budget_exceeded: int = 0
     nonfinite_detections: int = 0
     outside_window: int = 0  # detections beyond the camera window (l_c x b_c), not used
+    detections_dropped: int = 0  # in the window, over tracking.max_detections_per_frame
     invalid_poses: int = 0
     detections: int = 0
     solve_ms: list[float] = field(default_factory=list)
@@ -130,15 +131,20 @@ class RowController:
         inside = win.contains(np.where(finite[:, None], pts, 0.0), geo) & finite
         self.stats.outside_window += int((finite & ~inside).sum())
         pts = np.vstack((pts[inside], pts[~finite]))
-        before = self.tracker.rejected_nonfinite
+        tr = self.tracker
+        before, dropped_before = tr.rejected_nonfinite, tr.dropped_over_cap
 
         def in_view(points_field: np.ndarray) -> np.ndarray:
             return win.contains(field_to_vehicle(points_field, at), geo)
 
-        self.tracker.update(det.stamp_s, pts, at, in_view)
-        bad = self.tracker.rejected_nonfinite - before
+        # The tracker uses at most tracking.max_detections_per_frame of them, the nearest
+        # ahead of the tip (a flooded frame costs a bounded time), and counts the rest.
+        tr.update(det.stamp_s, pts, at, in_view)
+        bad = tr.rejected_nonfinite - before
+        dropped = tr.dropped_over_cap - dropped_before
         self.stats.nonfinite_detections += bad
-        self.stats.detections += len(pts) - bad
+        self.stats.detections_dropped += dropped
+        self.stats.detections += len(pts) - bad - dropped
 
     def _predict_over_delay(self, t_s: float, pose: Pose) -> Pose:
         """The pose at t + actuator delay, driving the commands already sent (nominal model)."""

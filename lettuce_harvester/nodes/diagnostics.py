@@ -81,7 +81,7 @@ def mpc_status(node_name: str, status: str, command: str, stats: Any, gate_rejec
         "detections_total": stats.detections,
         "detections_per_frame": stats.detections / frames,
         "nonfinite_detections": stats.nonfinite_detections, "invalid_poses": stats.invalid_poses,
-        "outside_window": stats.outside_window,
+        "outside_window": stats.outside_window, "detections_dropped": stats.detections_dropped,
         "row_gate_rejected": gate_rejected, "rejected_inputs": sum(rejected.values()),
     }
     values.update(solve)

@@ -7,6 +7,16 @@ nearest track within a gate. A track is *confirmed* after ``confirm_hits`` hits 
 ``max_misses`` times in a row while in view dies (spurious blobs), a confirmed one only after
 ``max_misses_confirmed`` (a head hidden for a while is kept). Tracks out of view are kept
 until the harvest unit tip has passed them by ``drop_behind_m``.
+
+A frame's work is bounded: at most ``max_detections_per_frame`` detections are used, those
+nearest ahead of the vehicle (lowest forward coordinate; the controller passes only those inside
+its window, ahead of the harvest unit tip, so these are the heads harvested next; farther ones
+are seen again as they come nearer); the rest are counted (``dropped_over_cap``). So the
+association's distance matrix is at most cap x tracks, and at most ``max_tracks`` tracks are
+kept (the weakest dropped and counted, ``dropped_tracks``). With the default gate duplicates
+merge, so tracks stay at least ``assoc_radius_m`` apart and far fewer than that in number; a
+small gate under a flood of detections would otherwise pile up unconfirmed tracks that have left
+the view but are not yet behind the tip.
 """
 
 from __future__ import annotations
@@ -38,6 +48,12 @@ class TrackingParams:
                                   1, 100000)
     drop_behind_m: float = param(0.10, "drop a track this far behind the harvest unit tip, m",
                                  0.0, 10.0)
+    max_detections_per_frame: int = param(
+        64, "detections used per frame, the nearest ahead (of those inside the window); the rest "
+        "are counted and dropped: bounds the step time of a flooded frame", 1, 100000)
+    max_tracks: int = param(128, "tracks kept at most; beyond, the weakest (unconfirmed, fewest "
+                            "hits) are dropped: bounds the association when a flood of "
+                            "detections meets a small assoc_radius_m", 1, 100000)
 
 
 @dataclass
@@ -64,13 +80,16 @@ class HeadTracker:
         self._next_id = 1
         self.frames = 0
         self.rejected_nonfinite = 0
+        self.dropped_over_cap = 0  # finite detections over max_detections_per_frame
+        self.dropped_tracks = 0  # the weakest tracks over max_tracks
 
     def update(self, stamp_s: float, points_vehicle: np.ndarray, pose: Pose,
                in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         """Add one frame. ``points_vehicle`` (n, 2) in the vehicle frame at ``pose``;
         ``in_view(points_field) -> mask`` tells which tracks the camera should have seen (for
         miss counting); without it every track counts as in view. Non-finite rows are dropped
-        and counted."""
+        and counted, and so are the finite ones beyond ``max_detections_per_frame`` (the
+        farthest ahead)."""
         p = self.params
         self.frames += 1
         pts = np.asarray(points_vehicle, dtype=float).reshape(-1, 2)
@@ -78,6 +97,8 @@ class HeadTracker:
         if not finite.all():
             self.rejected_nonfinite += int((~finite).sum())
             pts = pts[finite]
+        if len(pts) > p.max_detections_per_frame:
+            pts = self._nearest(pts, p.max_detections_per_frame)
         field_pts = vehicle_to_field(pts, pose) if len(pts) else pts
         tracks = self.tracks
         matched_tracks: set[int] = set()
@@ -124,6 +145,26 @@ class HeadTracker:
                 self._next_id += 1
         self.tracks = self._merge_duplicates([t for t in tracks if t.misses < (
             p.max_misses_confirmed if t.confirmed else p.max_misses)])
+        if len(self.tracks) > p.max_tracks:
+            self.tracks = self._strongest(self.tracks, p.max_tracks)
+
+    def _nearest(self, pts: np.ndarray, cap: int) -> np.ndarray:
+        """The ``cap`` points with the lowest forward coordinate y (ties in the frame's order),
+        in the frame's order; counts the rest. O(n): a partition, not a sort."""
+        y = pts[:, 1]
+        limit = np.partition(y, cap - 1)[cap - 1]
+        keep = y < limit
+        keep[np.flatnonzero(y == limit)[:cap - int(keep.sum())]] = True
+        self.dropped_over_cap += len(pts) - cap
+        return pts[keep]
+
+    def _strongest(self, tracks: list[Track], cap: int) -> list[Track]:
+        """The ``cap`` strongest tracks (confirmed first, then most hits, then last seen most
+        recently), in their order; counts the rest."""
+        ranked = sorted(tracks, key=lambda t: (not t.confirmed, -t.hits, -t.last_seen_s, t.id))
+        keep = {t.id for t in ranked[:cap]}
+        self.dropped_tracks += len(tracks) - cap
+        return [t for t in tracks if t.id in keep]
 
     def _merge_duplicates(self, tracks: list[Track]) -> list[Track]:
         """Two tracks closer than the association gate are one head seen twice (a spurious

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 
@@ -88,6 +89,39 @@ def test_a_flooded_frame_uses_at_most_the_cap_and_counts_the_rest() -> None:
     assert out.status == "tracking" and len(out.heads) >= 1
     assert any(abs(t.x - 0.35) < 1e-6 and abs(t.y - (-1.35 + 1.0)) < 1e-6
                for t in c.tracker.confirmed())
+
+
+def test_control_steps_leave_no_cyclic_garbage() -> None:
+    """A step frees what it allocates by reference counting (the solve included), so the
+    cyclic collector, whose collections pause the loop, has nothing to find: 300 steps with
+    heads in view, a weed, a NaN and the commands in flight leave 0 objects in cycles (the
+    sphere decoder's closure used to leave 41 per step)."""
+    c = RowController(MpcParams(actuator_delay_s=0.08))
+    heads = np.column_stack((0.3 + 0.02 * np.sin(np.arange(12)), 0.15 + 0.3 * np.arange(12)))
+    pose = START
+
+    def frame(k: int) -> Detections:
+        rel = heads - [pose.x, pose.y]
+        return Detections(0.04 * k, np.vstack((rel, [[0.17, 1.1], [np.nan, 1.0]])))
+
+    for k in range(20):  # warm up: confirmation, caches of the solver's active sets
+        out = c.step(0.04 * k, pose, frame(k))
+        pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+    gc.collect()
+    flags = gc.get_debug()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        gc.garbage.clear()
+        for k in range(20, 320):
+            out = c.step(0.04 * k, pose, frame(k))
+            pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+        gc.collect()
+        garbage = len(gc.garbage)
+    finally:
+        gc.set_debug(flags)
+        gc.garbage.clear()
+    assert c.stats.solves == 320 and c.stats.detections > 300
+    assert garbage == 0
 
 
 def test_latency_prediction_uses_the_commands_already_sent() -> None:

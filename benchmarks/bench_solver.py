@@ -4,6 +4,9 @@ Instances are the problems real closed-loop runs pose (paper row and the `hard` 
 without the switching penalty, warm starts as the controller gives them) plus cold random
 ones. Prints per-solve times, the enumeration/sphere speed ratio measured in the same run,
 and the paper method's cost gap. Targets (issue 2): ratio >= 20x, sphere p99 <= 2 ms.
+Issue 10: the objects each solver leaves in reference cycles per solve (target 0: cyclic
+garbage is what triggers the collector's pauses in the control loop), and every solver's time
+budget (enumeration at N = 13 and 16 under the default 20 ms and a 1 ms budget).
 
     python benchmarks/bench_solver.py [--every 5] [--enum 60]
 """
@@ -11,6 +14,7 @@ and the paper method's cost gap. Targets (issue 2): ratio >= 20x, sphere p99 <= 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from pathlib import Path
@@ -43,7 +47,39 @@ WALL: list[float] = []
 
 def pct(a: np.ndarray) -> str:
     return (f"p50 {np.percentile(a, 50):7.3f}  p99 {np.percentile(a, 99):7.3f}  "
-            f"max {a.max():7.3f} ms")
+            f"p99.9 {np.percentile(a, 99.9):7.3f}  max {a.max():7.3f} ms")
+
+
+def cyclic_garbage(solver, items) -> float:  # noqa: ANN001
+    """Objects left in reference cycles per solve (found by a collection, kept by SAVEALL)."""
+    gc.collect()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        gc.garbage.clear()
+        for p, warm in items:
+            solver.solve(p, warm, 0.02)
+        gc.collect()
+        return len(gc.garbage) / len(items)
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+
+
+def budgets() -> None:
+    print("\ntime budgets (wall time per solve; cold random instances, lambda = 0.2)")
+    for n in (13, 16):
+        probs = random_problems(5, 0.2, seed=1, horizon=n)
+        en = EnumerationSolver(probs[0].hessian)
+        for budget in (None, 0.02, 0.001):
+            ts, flagged = [], 0
+            for p in probs[: 2 if budget is None and n == 16 else 5]:
+                t0 = time.perf_counter()
+                r = en.solve(p, None, budget)
+                ts.append(1000.0 * (time.perf_counter() - t0))
+                flagged += r.budget_exceeded
+            label = "none" if budget is None else f"{1000 * budget:g} ms"
+            print(f"  enumeration N = {n}, budget {label:6s}: mean {np.mean(ts):7.1f}  max "
+                  f"{max(ts):7.1f} ms, budget_exceeded {flagged}/{len(ts)}")
 
 
 def main() -> int:
@@ -80,6 +116,9 @@ def main() -> int:
               f"{np.percentile(wall_sd, 99):.3f} ms wall   (target <= 2 ms)")
         print(f"  paper method cost gap: suboptimal on {np.mean(gap > 1e-9):.1%} of instances, "
               f"mean gap {gap.mean():.4f}, max {gap.max():.4f} (objective units)")
+        print(f"  cyclic garbage per solve (target 0): sphere {cyclic_garbage(sd, items):.1f}, "
+              f"paper method {cyclic_garbage(nb, items):.1f}, enumeration "
+              f"{cyclic_garbage(en, sub[:10]):.1f} objects")
         ok &= exact and ratio >= 20.0
     # Cold random instances: the harder case with no warm start.
     for lam in (0.0, 0.2):
@@ -88,6 +127,7 @@ def main() -> int:
         nodes = np.array([r.nodes for r in res])
         print(f"\ncold random instances, lambda = {lam}: sphere {pct(t)}  nodes p50 "
               f"{np.median(nodes):.0f} p99 {np.percentile(nodes, 99):.0f} max {nodes.max()}")
+    budgets()
     return 0 if ok else 1
 
 

@@ -34,6 +34,8 @@ mpc_controller:
       max_misses_confirmed: 50
       smoothing_window: 50
       drop_behind_m: 0.1
+      max_detections_per_frame: 64  # the nearest the tip are used; the rest counted, dropped
+      max_tracks: 128            # beyond, the weakest unconfirmed tracks are dropped
     row_gate:
       gate_m: 0.1                # max distance of a new head from the predicted row, m
       wide_gate_m: 0.16          # ... for a head on the plant-spacing grid (step, sharp bend), m

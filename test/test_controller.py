@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import math
+import time
 
 import numpy as np
 
@@ -66,6 +68,62 @@ def test_detections_outside_the_window_are_counted_not_used() -> None:
     assert c.tracker.tracks == [] and c.stats.outside_window == 80
 
 
+def test_a_flooded_frame_uses_at_most_the_cap_and_counts_the_rest() -> None:
+    """10,000 detections in one frame (a sensor fault): the tracker gets the
+    tracking.max_detections_per_frame (64) nearest the tip, the rest are counted; a head near
+    the tip is still tracked."""
+    c = RowController()
+    cap = c.tracker.params.max_detections_per_frame
+    assert cap == 64
+    rng = np.random.default_rng(2)
+    for k in range(12):
+        flood = rng.uniform([-0.1, 1.15], [0.1, 1.35], (10000, 2))  # inside the window
+        pts = np.vstack((flood, [[0.05, 1.0]], [[np.nan, 1.0]]))
+        out = c.step(0.04 * k, START, Detections(0.04 * k, pts))
+        if k == 0:
+            assert len(c.tracker.tracks) <= cap  # one new track per detection used, at most
+    assert c.stats.detections == 12 * cap
+    assert c.stats.detections_dropped == 12 * (10001 - cap)
+    assert c.stats.nonfinite_detections == 12 and c.stats.outside_window == 0
+    assert len(c.tracker.tracks) <= c.tracker.params.max_tracks
+    assert out.status == "tracking" and len(out.heads) >= 1
+    assert any(abs(t.x - 0.35) < 1e-6 and abs(t.y - (-1.35 + 1.0)) < 1e-6
+               for t in c.tracker.confirmed())
+
+
+def test_control_steps_leave_no_cyclic_garbage() -> None:
+    """A step frees what it allocates by reference counting (the solve included), so the
+    cyclic collector, whose collections pause the loop, has nothing to find: 300 steps with
+    heads in view, a weed, a NaN and the commands in flight leave 0 objects in cycles (the
+    sphere decoder's closure used to leave 41 per step)."""
+    c = RowController(MpcParams(actuator_delay_s=0.08))
+    heads = np.column_stack((0.3 + 0.02 * np.sin(np.arange(12)), 0.15 + 0.3 * np.arange(12)))
+    pose = START
+
+    def frame(k: int) -> Detections:
+        rel = heads - [pose.x, pose.y]
+        return Detections(0.04 * k, np.vstack((rel, [[0.17, 1.1], [np.nan, 1.0]])))
+
+    for k in range(20):  # warm up: confirmation, caches of the solver's active sets
+        out = c.step(0.04 * k, pose, frame(k))
+        pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+    gc.collect()
+    flags = gc.get_debug()
+    gc.set_debug(gc.DEBUG_SAVEALL)
+    try:
+        gc.garbage.clear()
+        for k in range(20, 320):
+            out = c.step(0.04 * k, pose, frame(k))
+            pose = advance(pose, out.command, 0.04, 1.35, 0.06)
+        gc.collect()
+        garbage = len(gc.garbage)
+    finally:
+        gc.set_debug(flags)
+        gc.garbage.clear()
+    assert c.stats.solves == 320 and c.stats.detections > 300
+    assert garbage == 0
+
+
 def test_latency_prediction_uses_the_commands_already_sent() -> None:
     """With 80 ms delay the pose is predicted over the two commands in flight."""
     c = RowController(MpcParams(actuator_delay_s=0.08))
@@ -86,6 +144,19 @@ def test_solve_over_budget_is_a_counted_deadline_miss() -> None:
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
     assert c.stats.solves == 12
     assert c.stats.budget_exceeded >= 1 and c.stats.deadline_misses >= c.stats.budget_exceeded
+    assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
+
+
+def test_enumeration_in_the_loop_keeps_the_time_budget() -> None:
+    """mpc.time_budget_s reaches every solver: enumeration at N = 16 (about 0.6 s per full
+    solve) with a 1 ms budget returns a flagged, counted best-so-far command at once."""
+    c = RowController(MpcParams(solver="enumeration", horizon_steps=16, time_budget_s=0.001))
+    t0 = time.perf_counter()
+    for k in range(10):
+        out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0]])))
+    assert time.perf_counter() - t0 < 2.0  # 10 steps; a full solve each would take ~6 s
+    assert c.stats.solves == 10 and c.stats.budget_exceeded == 10
+    assert c.stats.deadline_misses == 10 and not out.plan.result.optimal
     assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 
 

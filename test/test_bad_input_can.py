@@ -267,6 +267,19 @@ def test_truncated_gzip_log_exits_1(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "-- INCOMPLETE" in out
 
 
+# --------------------------------------------------------------------------- can send
+
+
+def test_send_with_no_ecu_is_not_ok(capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue: ``can send --duration 0.1`` reported "ok" with 0 status frames received."""
+    args = _parse(["can", "send", "--interface", "virtual", "--channel",
+                   f"nobody-{os.getpid()}", "--command", "LEFT", "--duration", "0.1"])
+    rc = args.func(args)
+    captured = capsys.readouterr()
+    assert rc == 1, captured.out
+    assert "no TRACK_STATUS" in captured.err and "status_frames: 0" in captured.out
+
+
 # --------------------------------------------------------------------------- broken pipe
 
 

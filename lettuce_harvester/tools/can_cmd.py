@@ -824,6 +824,7 @@ def cmd_send(args: argparse.Namespace, protocol: HarvesterProtocol,
     print(f"sending {args.command} on {cfg.bus.interface}/{cfg.bus.channel} for "
           f"{duration:.2f} s", file=out)
     states: list[str] = []
+    interrupted = False
     with runner:
         if not runner.set_command(command):
             print(f"lettuce-harvester can send: command {args.command!r} refused",
@@ -839,13 +840,29 @@ def cmd_send(args: argparse.Namespace, protocol: HarvesterProtocol,
                     states.append(name)
                 time.sleep(period)
         except KeyboardInterrupt:
+            interrupted = True
             print("interrupted: STOP", file=out)
         diag = runner.diagnostics()
     print("ECU-reported tracks: " + " -> ".join(states or ["no status"]), file=out)
     for key in ("frames_sent", "status_frames", "ecu_state", "ecu_faults", "rx_rejected",
                 "bus.send_errors", "bus.faults", "level", "message"):
         print(f"  {key}: {diag.get(key)}", file=out)
-    return 0 if diag["level"] == 0 else 1
+    problems = ["interrupted"] if interrupted else []
+    if diag["level"] != 0:
+        problems.append(f"the bridge reports: {diag['message']}")
+    if not diag.get("status_frames"):
+        problems.append(f"no TRACK_STATUS received from the ECU in {duration:.2f} s (is it "
+                        f"powered, on {cfg.bus.interface}/{cfg.bus.channel}, at this bit rate?)")
+    elif diag.get("requested") and diag["requested"] not in states:
+        problems.append(f"the ECU never reported the tracks {diag['requested']}")
+    if diag.get("runner.loop_errors"):
+        problems.append(f"{diag['runner.loop_errors']} errors in the bridge loop (last: "
+                        f"{diag.get('runner.last_loop_error')})")
+    print("result: " + ("NOT OK" if problems else "ok"), file=out)
+    if problems:
+        print("lettuce-harvester can send: NOT OK: " + "; ".join(problems), file=sys.stderr)
+        return 1
+    return 0
 
 
 def cmd_monitor(args: argparse.Namespace, protocol: HarvesterProtocol,

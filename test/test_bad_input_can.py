@@ -151,6 +151,18 @@ def test_bit_flipped_blf_never_crashes(tmp_path: Path,
     assert 1 in codes or 2 in codes
 
 
+def test_blf_header_size_smaller_than_the_header(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Found by the fuzz suite: a header size field below 72 made python-can read(-n), a
+    ValueError from the file object."""
+    data = bytearray(write_log(tmp_path / "g.blf", frames(5)).read_bytes())
+    data[4:8] = (16).to_bytes(4, "little")
+    path = tmp_path / "h.blf"
+    path.write_bytes(bytes(data))
+    assert _decode(path) == 2
+    assert "short of its header" in _one_error_line(capsys.readouterr().err, path)
+
+
 def test_zero_size_blf_object_does_not_hang(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     """An inner object of size 0 made python-can's BLF parser loop on the same frame forever;

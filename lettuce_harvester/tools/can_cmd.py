@@ -556,6 +556,8 @@ class _WatchedFile:
         self.short_at: int | None = None
 
     def read(self, n: int = -1) -> bytes:
+        if n is not None and n < -1:  # a size field smaller than its header
+            raise BLFParseError(f"a size field {n} bytes short of its header: corrupt")
         data = self._fh.read(n)
         if n is not None and 0 < len(data) < n and self.short_at is None:
             self.short_at = self.pos + len(data)
@@ -597,10 +599,12 @@ def _blf_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
             reader = _CheckedBLFReader(fh)  # type: ignore[arg-type]
         except struct.error:
             raise LogError(f"{fh.pos} bytes, shorter than the BLF file header") from None
-        except BLFParseError:
-            raise LogError("the file does not start with 'LOGG'") from None
-        except (OSError, EOFError, zlib.error) as exc:
-            raise LogError(_why(exc)) from None
+        except BLFParseError as exc:
+            text = str(exc)
+            raise LogError("the file does not start with 'LOGG'"
+                           if "Unexpected file format" in text else text) from None
+        except Exception as exc:  # gzip damage or whatever the header holds
+            raise LogError(f"unreadable BLF header: {_why(exc)}") from None
         try:
             for msg in reader:
                 report.where = f"frame {report.frames + report.skipped + 1}"

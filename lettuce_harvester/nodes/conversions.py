@@ -36,14 +36,18 @@ Message construction is duck-typed through a ``MessageFactory`` (``new(type_name
 tests and benchmarks use rosbags' ROS 2 Jazzy classes (``RosbagsFactory``), which have the
 same field names and types. Numbers are cast to built-in ``int`` / ``float`` / ``bool`` because
 the generated rclpy setters assert those types. A message that cannot be converted raises
-``ConversionError`` with a short ``reason`` key (counted by the nodes, logged throttled).
+``ConversionError`` with a short ``reason`` key (counted by the nodes, logged throttled). The
+conversions of received messages raise nothing else: a field value they cannot read (NaN or
+inf where an integer belongs, the wrong type) is reason ``malformed``, a NaN or inf header
+stamp ``stamp``.
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterable
-from typing import Any, Protocol
+from collections.abc import Callable, Iterable
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -57,6 +61,8 @@ ODOM_FRAME = "odom"
 IMAGE_ENCODINGS: dict[str, int] = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}
 """sensor_msgs/Image encodings accepted by the camera node, with their channel counts."""
 
+_T = TypeVar("_T")
+
 TRACKS_UNKNOWN = -1
 """``tracks/state`` value while the ECU status is stale or absent (else a TrackCommand)."""
 
@@ -67,6 +73,35 @@ class ConversionError(ValueError):
     def __init__(self, reason: str, text: str) -> None:
         super().__init__(text)
         self.reason = reason
+
+
+def _received(what: str) -> Callable[[Callable[..., _T]], Callable[..., _T]]:
+    """For the conversions of received messages: a field value that cannot be read (NaN or inf
+    where an integer belongs, a size too large, a value of the wrong type: possible in messages
+    built in Python or read from a hand-made bag, not from rclpy) is a ConversionError
+    ``malformed`` naming ``what``, not a TypeError, ValueError or OverflowError."""
+
+    def wrap(fn: Callable[..., _T]) -> Callable[..., _T]:
+        @functools.wraps(fn)
+        def converted(*args: Any, **kwargs: Any) -> _T:
+            try:
+                return fn(*args, **kwargs)
+            except ConversionError:
+                raise
+            except (TypeError, ValueError, OverflowError, MemoryError) as exc:
+                raise ConversionError("malformed", f"{what}: {type(exc).__name__}: "
+                                      f"{str(exc)[:200]}") from None
+        return converted
+
+    return wrap
+
+
+def _finite_stamp(stamp: Any, what: str) -> float:
+    """A received header stamp in seconds; ConversionError ``stamp`` if it is NaN or inf."""
+    t = stamp_to_s(stamp)
+    if not math.isfinite(t):
+        raise ConversionError("stamp", f"{what} stamp is {t}")
+    return t
 
 
 class MessageFactory(Protocol):
@@ -153,15 +188,24 @@ def _check_frame(msg_frame: str, expected: str | None, what: str) -> None:
 
 
 def _buffer(data: Any) -> np.ndarray:
-    """A uint8 view of a message's ``data`` (array.array, bytes, numpy or list)."""
-    if isinstance(data, np.ndarray):
-        return data.reshape(-1).view(np.uint8) if data.dtype.itemsize == 1 else \
-            data.astype(np.uint8).reshape(-1)
+    """A uint8 view of a message's ``data`` (array.array, bytes, numpy or list); integers
+    outside 0..255 or other numbers than integers are ConversionError ``data``."""
     if isinstance(data, list):
-        return np.asarray(data, dtype=np.uint8)
+        data = np.asarray(data)
+    if isinstance(data, np.ndarray):
+        flat = data.reshape(-1)
+        if flat.size == 0:
+            return np.zeros(0, np.uint8)
+        if flat.dtype.itemsize == 1 and flat.dtype.kind in "uib":
+            return flat.view(np.uint8)
+        if flat.dtype.kind not in "uib" or not 0 <= flat.min() <= flat.max() <= 255:
+            raise ConversionError("data", f"image data of {flat.dtype} values, expected bytes "
+                                  "(uint8)")
+        return flat.astype(np.uint8)
     return np.frombuffer(memoryview(data), dtype=np.uint8)
 
 
+@_received("image")
 def image_to_array(msg: Any) -> tuple[np.ndarray, str]:
     """sensor_msgs/Image -> ((h, w, c) or (h, w) uint8 array, encoding); a view when possible.
 
@@ -226,6 +270,7 @@ def to_bgr(image: np.ndarray, encoding: str) -> np.ndarray:
     raise ConversionError("encoding", f"image encoding {encoding!r} is not supported")
 
 
+@_received("camera_info")
 def camera_info_to_dict(msg: Any) -> dict[str, Any]:
     """sensor_msgs/CameraInfo -> the mapping ``perception.camera_model`` reads."""
     return {"width": int(msg.width), "height": int(msg.height),
@@ -262,16 +307,17 @@ def detections_to_pose_array(factory: MessageFactory, points_vehicle: np.ndarray
                        poses=poses)
 
 
+@_received("detections")
 def pose_array_to_points(msg: Any, expected_frame: str | None = BASE_FRAME
                          ) -> tuple[float, np.ndarray]:
     """geometry_msgs/PoseArray (REP-103 base_link) -> (stamp s, (n, 2) core vehicle points).
 
     Non-finite coordinates are passed through (the controller drops and counts them).
-    Raises ConversionError ``wrong_frame`` for another frame.
+    Raises ConversionError ``wrong_frame`` for another frame, ``stamp`` for a NaN/inf stamp.
     """
     _check_frame(str(msg.header.frame_id), expected_frame, "detections")
     ros = np.array([(p.position.x, p.position.y) for p in msg.poses], dtype=float).reshape(-1, 2)
-    return stamp_to_s(msg.header.stamp), rep103_to_vehicle(ros)
+    return _finite_stamp(msg.header.stamp, "detections"), rep103_to_vehicle(ros)
 
 
 # ----------------------------------------------------------------------------- odometry
@@ -300,12 +346,13 @@ def pose_to_odometry(factory: MessageFactory, pose: Pose, t: Stamp, speed_mps: f
                        child_frame_id=str(child_frame_id), pose=pose_cov, twist=twist_cov)
 
 
+@_received("odometry")
 def odometry_to_pose(msg: Any, expected_frame: str | None = ODOM_FRAME,
                      quaternion_tolerance: float = 0.01) -> tuple[float, Pose]:
     """nav_msgs/Odometry (REP-103 odom) -> (stamp s, core Pose(x, y, theta)).
 
-    Raises ConversionError ``wrong_frame``, ``nonfinite`` (NaN/inf anywhere in the pose) or
-    ``quaternion`` (norm off 1 by more than ``quaternion_tolerance``).
+    Raises ConversionError ``wrong_frame``, ``nonfinite`` (NaN/inf anywhere in the pose),
+    ``quaternion`` (norm off 1 by more than ``quaternion_tolerance``) or ``stamp`` (NaN/inf).
     """
     _check_frame(str(msg.header.frame_id), expected_frame, "odometry")
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
@@ -317,7 +364,7 @@ def odometry_to_pose(msg: Any, expected_frame: str | None = ODOM_FRAME,
         raise ConversionError("quaternion", f"odometry orientation has norm {norm:.4f}, not 1")
     yaw = quaternion_to_yaw(q.x / norm, q.y / norm, q.z / norm, q.w / norm)
     (x, y), = rep103_to_vehicle(np.array([[p.x, p.y]]))
-    return stamp_to_s(msg.header.stamp), Pose(float(x), float(y), float(yaw))
+    return _finite_stamp(msg.header.stamp, "odometry"), Pose(float(x), float(y), float(yaw))
 
 
 # ----------------------------------------------------------------------------- paths
@@ -344,6 +391,7 @@ def path_msg(factory: MessageFactory, points_field: np.ndarray, t0_s: float, dt_
     return factory.new("nav_msgs/msg/Path", header=header(factory, t0_s, frame_id), poses=poses)
 
 
+@_received("path")
 def path_to_points(msg: Any, expected_frame: str | None = ODOM_FRAME) -> np.ndarray:
     """nav_msgs/Path (REP-103) -> core field points (n, 2)."""
     _check_frame(str(msg.header.frame_id), expected_frame, "path")
@@ -360,6 +408,7 @@ def command_to_int8(factory: MessageFactory, command: TrackCommand | int) -> Any
     return factory.new("std_msgs/msg/Int8", data=int(command))
 
 
+@_received("track_command")
 def int8_to_command(msg: Any) -> TrackCommand:
     """std_msgs/Int8 -> TrackCommand; ConversionError ``unknown_command`` for other values."""
     value = int(msg.data)
@@ -385,6 +434,9 @@ def _level_constants(factory: MessageFactory) -> list[Any]:
 def level_value(level: Any) -> int:
     """A DiagnosticStatus ``level`` (bytes of length 1 in rclpy, int in rosbags) -> int."""
     if isinstance(level, (bytes, bytearray)):
+        if len(level) != 1:
+            raise ConversionError("malformed", f"diagnostic level {bytes(level)!r} is not one "
+                                  "byte")
         return int(level[0])
     return int(level)
 
@@ -404,6 +456,7 @@ def diagnostic_array(factory: MessageFactory, t_s: float, statuses: Iterable[Dia
                        status=out)
 
 
+@_received("diagnostics")
 def diagnostic_array_to_statuses(msg: Any) -> list[DiagStatus]:
     """diagnostic_msgs/DiagnosticArray -> DiagStatus records (for tools and tests)."""
     return [DiagStatus(name=str(s.name), level=level_value(s.level), message=str(s.message),

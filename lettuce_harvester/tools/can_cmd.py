@@ -455,6 +455,17 @@ def _asc_line_problem(line: str) -> str:
             "Rx|Tx d <dlc> <bytes>')")
 
 
+def _pull(it: Iterator[can.Message]) -> tuple[can.Message | None, Exception | None]:
+    """The next frame of a python-can reader, or (None, None) at its end, or (None, the
+    exception its parser raised on bad input: any type). Only the reader runs in the try."""
+    try:
+        return next(it), None
+    except StopIteration:
+        return None, None
+    except Exception as exc:
+        return None, exc
+
+
 def _text_frames(path: Path, reader_cls: type, report: ReadReport) -> Iterator[can.Message]:
     """Frames of a python-can text log; a bad line is skipped (and the reader restarted)."""
     try:
@@ -466,31 +477,34 @@ def _text_frames(path: Path, reader_cls: type, report: ReadReport) -> Iterator[c
     leading_bad = 0
     try:
         while True:
-            try:
-                for msg in reader_cls(lines):
-                    if prologue is None and lines.head is not None:
-                        prologue = lines.head[:-1]
-                        lines.head = None
-                    problem = frame_problem(msg)
-                    if problem:
-                        report.skip(report.where, problem)
-                        continue
-                    report.frames += 1
-                    yield msg
-                break  # the reader reached the end of the file
-            except Exception as exc:  # a line python-can cannot parse: skip it, go on
-                report.skip(f"line {lines.number}", _why(exc))
+            it = iter(reader_cls(lines))
+            while True:
+                msg, exc = _pull(it)
+                if msg is None:
+                    break
                 if prologue is None and lines.head is not None:
-                    if lines.head:
-                        lines.head.pop()  # the bad line is not part of the header
-                    leading_bad += 1
-                    if leading_bad >= MAX_LEADING_BAD:
-                        report.stopped = (f"gave up after {leading_bad} unreadable lines "
-                                          "and no frame")
-                        break
-                    lines.replay(list(lines.head))
-                else:
-                    lines.replay(prologue or [])
+                    prologue = lines.head[:-1]
+                    lines.head = None
+                problem = frame_problem(msg)
+                if problem:
+                    report.skip(report.where, problem)
+                    continue
+                report.frames += 1
+                yield msg
+            if exc is None:
+                break  # the reader reached the end of the file
+            # a line python-can cannot parse: skip it, go on with a new reader
+            report.skip(f"line {lines.number}", _why(exc))
+            if prologue is None and lines.head is not None:
+                if lines.head:
+                    lines.head.pop()  # the bad line is not part of the header
+                leading_bad += 1
+                if leading_bad >= MAX_LEADING_BAD:
+                    report.stopped = f"gave up after {leading_bad} unreadable lines and no frame"
+                    break
+                lines.replay(list(lines.head))
+            else:
+                lines.replay(prologue or [])
     finally:
         fh.close()
     if lines.error and not report.stopped:
@@ -605,16 +619,19 @@ def _blf_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
                            if "Unexpected file format" in text else text) from None
         except Exception as exc:  # gzip damage or whatever the header holds
             raise LogError(f"unreadable BLF header: {_why(exc)}") from None
-        try:
-            for msg in reader:
-                report.where = f"frame {report.frames + report.skipped + 1}"
-                problem = frame_problem(msg)
-                if problem:
-                    report.skip(report.where, problem)
-                    continue
-                report.frames += 1
-                yield msg
-        except Exception as exc:  # corrupt data python-can trips over: keep what came before
+        it = iter(reader)
+        while True:
+            msg, exc = _pull(it)
+            if msg is None:
+                break
+            report.where = f"frame {report.frames + report.skipped + 1}"
+            problem = frame_problem(msg)
+            if problem:
+                report.skip(report.where, problem)
+                continue
+            report.frames += 1
+            yield msg
+        if exc is not None:  # corrupt data python-can trips over: keep what came before
             if fh.short_at is not None:
                 report.stopped = ("truncated: the file ends inside an object at byte "
                                   f"{fh.short_at}")
@@ -687,15 +704,20 @@ def _mf4_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
     except Exception as exc:  # asammdf's many parse errors
         raise LogError(_why(exc)) from None
     try:
-        for msg in reader:
+        it = iter(reader)
+        while True:
+            msg, exc = _pull(it)
+            if msg is None:
+                break
             problem = frame_problem(msg)
             if problem:
                 report.skip(f"frame {report.frames + report.skipped + 1}", problem)
                 continue
             report.frames += 1
             yield msg
-    except Exception as exc:
-        report.stopped = f"cannot read past frame {report.frames + report.skipped}: {_why(exc)}"
+        if exc is not None:
+            report.stopped = (f"cannot read past frame {report.frames + report.skipped}: "
+                              f"{_why(exc)}")
     finally:
         with contextlib.suppress(Exception):
             reader.stop()

@@ -460,3 +460,13 @@ def test_read_only_parameters_exist() -> None:
                           (npm.BRIDGE_READ_ONLY, bridge_core.bridge_groups())):
         table = ParamTable(groups, lambda flat: flat)
         assert names and set(names) <= set(table.specs), names
+
+
+@pytest.mark.parametrize("image", [np.zeros((0, 0, 3), np.uint8), np.zeros(()), None])
+def test_camera_core_refuses_arrays_no_conversion_produces(image: Any) -> None:
+    """Empty, 0-d or missing images are refused and counted, never raised."""
+    pytest.importorskip("cv2")
+    core = camera_core.CameraCore(camera_core.camera_config_from_flat({}))
+    frame = core.process(image, "bgr8", 1.0)
+    assert frame.error == "bad_image" and len(frame.points) == 0
+    assert core.rejected == {"bad_image": 1}

@@ -116,6 +116,9 @@ class CameraCore:
     def process(self, image: np.ndarray, encoding: str, stamp_s: float) -> CameraFrame:
         """Detect heads in one frame (``encoding`` one of conversions.IMAGE_ENCODINGS)."""
         self.counters["frames"] += 1
+        if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or not image.size:
+            self.reject("bad_image")  # never from image_to_array; refused, never raised
+            return CameraFrame(stamp_s, np.zeros((0, 2)), [], "bad_image", 0.0)
         if encoding == "mono8":  # no colour: the ExG segmentation will find no vegetation
             self.counters["mono_frames"] += 1
         image, encoding = as_bgr8(image, encoding), "bgr8"

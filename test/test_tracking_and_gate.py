@@ -199,3 +199,12 @@ def test_row_gate_does_not_reopen_a_settled_head() -> None:
     _sequential(gate, heads, 0.30)
     late = _track(77, 0.31, 0.95)  # beside the (passed) head at y = 0.95
     assert gate.select([late], 0.30) == []
+
+
+def test_row_gate_follows_a_row_that_starts_at_an_angle() -> None:
+    """Two heads say the row runs 0.24 m sideways per metre (an S-bend's steepest part); the
+    third, on the spacing grid where that direction puts it, is accepted although a line
+    pulled towards the y axis would put it 11 cm away."""
+    y = np.array([0.15, 0.48, 0.81])
+    heads = np.column_stack((0.30 + 0.24 * (y - 0.15), y))
+    assert _sequential(RowGate(), heads, 0.30) == [0, 1, 2]

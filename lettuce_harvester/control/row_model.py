@@ -59,9 +59,9 @@ def quadratic_prediction(points: np.ndarray, y_m: float, memory_m: float,
 
 def plant_spacing(ys: np.ndarray, min_spacing_m: float) -> float | None:
     """The row's plant spacing: the median gap between consecutive accepted heads (gaps of a
-    missing plant count as two); None for fewer than 3 heads."""
+    missing plant count as two); None for fewer than 2 heads."""
     ys = np.sort(np.asarray(ys, dtype=float))
-    if len(ys) < 3:
+    if len(ys) < 2:
         return None
     gaps = np.diff(ys)
     gaps = gaps[gaps >= min_spacing_m]

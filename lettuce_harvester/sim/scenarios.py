@@ -99,6 +99,8 @@ SCENARIOS: dict[str, Callable[[], Field]] = {
     "curve_r10": lambda: _row("curve_r10", 11, jitter_m=0.005, shape=_arc(10.0)),
     "step": lambda: _row("step", 12, jitter_m=0.005, shape=_step(3.0, 0.10)),
     "near_weeds": lambda: _row("near_weeds", 13, jitter_m=0.005, near_weeds=True),
+    "near_weeds_noisy": lambda: _row("near_weeds_noisy", 15, jitter_m=0.005, near_weeds=True,
+                                     conditions=Conditions(detection_noise=0.005)),
     "offset_start": lambda: _row("offset_start", 14, jitter_m=0.005, start_offset_m=0.10),
 }
 

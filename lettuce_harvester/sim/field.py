@@ -10,13 +10,14 @@ Schema (kept stable: other tools write such files)::
       false_positive_rate: 0.3      # per frame: one spurious detection in the camera window
       slip: [0.85, 1.0]             # per-track speed factor range ...
       slip_period: 1.0              # ... redrawn every this many seconds
-      actuator_latency: 0.08        # s between a command and the tracks obeying it
+      actuator_latency: 0.08        # s between a command and the tracks obeying it, at most
+                                    # params.MAX_ACTUATOR_LATENCY_S (2.0), as --can virtual
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ import numpy as np
 import yaml
 
 from ..control.geometry import Pose
-from ..params import read_yaml
+from ..params import MAX_ACTUATOR_LATENCY_S, finite_float, read_yaml, short_repr
 
 
 class FieldError(ValueError):
@@ -66,39 +67,107 @@ class Field:
                 "conditions": self.conditions.to_dict()}
 
 
+MAX_NAME_CHARS = 200
+"""Longest field name accepted (it is printed in tables and stored in bags)."""
+
+_KEYS = ("start", "lettuce", "weeds", "conditions", "name")
+_CONDITIONS = ("detection_noise", "false_positive_rate", "slip", "slip_period",
+               "actuator_latency")
+
+
+def _keys_text(keys: Iterable[Any], at_most: int = 8) -> str:
+    """Some keys of a mapping, sorted as text and bounded, for an error message (keys of mixed
+    types, such as 1 and 'a', cannot be sorted as they are)."""
+    names = sorted(short_repr(k, 40) for k in keys)
+    return "[" + ", ".join(names[:at_most]) + (", ..." if len(names) > at_most else "") + "]"
+
+
+def _coordinate(value: Any, where: str, src: str, what: str) -> float:
+    """One number of a field file as a finite float; FieldError naming ``where`` otherwise."""
+    try:
+        return finite_float(value)
+    except ValueError as exc:
+        raise FieldError(f"{src}: {where} = {short_repr(value)} {exc}; expected {what}") \
+            from None
+
+
 def _points(value: Any, key: str, src: str) -> np.ndarray:
+    """A list of [x, y] pairs of numbers (metres) -> (n, 2) array; FieldError otherwise."""
     if value is None:
         return np.zeros((0, 2))
-    if not isinstance(value, list) or not all(
-        isinstance(p, (list, tuple)) and len(p) == 2
-        and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
-        for p in value
-    ):
-        raise FieldError(f"{src}: '{key}' must be a list of [x, y] pairs of numbers (metres)")
-    arr = np.asarray(value, dtype=float).reshape(-1, 2)
-    if not np.all(np.isfinite(arr)):
-        raise FieldError(f"{src}: '{key}' holds a non-finite coordinate")
-    return arr
+    what = f"'{key}' must be a list of [x, y] pairs of numbers (metres)"
+    if not isinstance(value, (list, tuple)):
+        raise FieldError(f"{src}: {what}, got {short_repr(value)}")
+    out = np.zeros((len(value), 2))
+    for i, p in enumerate(value):
+        if not isinstance(p, (list, tuple)) or len(p) != 2:
+            raise FieldError(f"{src}: {what}; {key}[{i}] = {short_repr(p)}")
+        for j, c in enumerate(p):
+            out[i, j] = _coordinate(c, f"'{key}[{i}][{j}]'", src,
+                                    f"'{key}' to be a list of [x, y] pairs of numbers (metres)")
+    return out
 
 
 def _number(cond: Mapping[str, Any], key: str, default: float, lo: float, hi: float,
             src: str) -> float:
     value = cond.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise FieldError(f"{src}: 'conditions.{key}' must be a number in [{lo}, {hi}]")
-    if not lo <= value <= hi:
-        raise FieldError(f"{src}: 'conditions.{key}' = {value} is out of range [{lo}, {hi}]")
-    return float(value)
+    number = _coordinate(value, f"'conditions.{key}'", src, f"a number in [{lo}, {hi}]")
+    if not lo <= number <= hi:
+        raise FieldError(f"{src}: 'conditions.{key}' = {short_repr(value)} is out of range "
+                         f"[{lo}, {hi}]")
+    return number
+
+
+def _start(value: Any, src: str) -> Pose:
+    """'start': [x, y, theta] (m, m, rad), theta in (-pi/2, pi/2)."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise FieldError(f"{src}: 'start' must be [x, y, theta] (m, m, rad), got "
+                         f"{short_repr(value)}")
+    x, y, theta = (_coordinate(c, f"'start[{i}]'", src, "[x, y, theta] as finite numbers "
+                               "(m, m, rad)") for i, c in enumerate(value))
+    if abs(theta) >= math.pi / 2:
+        raise FieldError(f"{src}: 'start' theta = {theta} must be in (-pi/2, pi/2) "
+                         "(the time-state form needs the vehicle to face along the row)")
+    return Pose(x, y, theta)
+
+
+def _slip(value: Any, src: str) -> tuple[float, float]:
+    """'conditions.slip': [lo, hi] with 0.1 <= lo <= hi <= 1.5."""
+    what = "'conditions.slip' must be [lo, hi] with 0.1 <= lo <= hi <= 1.5"
+    if not isinstance(value, list) or len(value) != 2:
+        raise FieldError(f"{src}: {what}, got {short_repr(value)}")
+    lo, hi = (_coordinate(c, f"'conditions.slip[{i}]'", src, "0.1 <= lo <= hi <= 1.5")
+              for i, c in enumerate(value))
+    if not 0.1 <= lo <= hi <= 1.5:
+        raise FieldError(f"{src}: {what}, got {short_repr(value)}")
+    return lo, hi
+
+
+def _name(value: Any, default: str, src: str) -> str:
+    """'name': a string (or number) of at most MAX_NAME_CHARS characters."""
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise FieldError(f"{src}: 'name' must be a string, got {short_repr(value)}")
+    text = value if isinstance(value, str) else short_repr(value)
+    if len(text) > MAX_NAME_CHARS:
+        raise FieldError(f"{src}: 'name' has {len(text)} characters; expected at most "
+                         f"{MAX_NAME_CHARS}")
+    return text
 
 
 def field_from_dict(doc: Any, src: str = "<field>", name: str = "field") -> Field:
-    """Validate a parsed field document. Raises FieldError naming ``src`` and the key."""
+    """Validate a parsed field document. Raises FieldError naming ``src`` and the key.
+
+    Where a number is expected, ints, floats and strings in scientific notation (``1e-3``,
+    which YAML 1.1 reads as a string) are accepted; a number too large for a float is refused.
+    """
     if not isinstance(doc, Mapping):
         raise FieldError(f"{src}: expected a mapping with at least a 'lettuce' key")
-    unknown = set(doc) - {"start", "lettuce", "weeds", "conditions", "name"}
+    unknown = [k for k in doc if k not in _KEYS]
     if unknown:
-        raise FieldError(f"{src}: unknown key(s) {sorted(unknown)}; expected start, lettuce, "
-                         "weeds, conditions, name")
+        raise FieldError(f"{src}: unknown key(s) {_keys_text(unknown)}; expected start, "
+                         "lettuce, weeds, conditions, name")
     if "lettuce" not in doc:
         raise FieldError(f"{src}: missing 'lettuce': a list of [x, y] head positions (metres)")
     lettuce = _points(doc["lettuce"], "lettuce", src)
@@ -110,39 +179,29 @@ def field_from_dict(doc: Any, src: str = "<field>", name: str = "field") -> Fiel
     if start_raw is None:
         start = Pose(float(lettuce[0, 0]), float(lettuce[0, 1]) - 1.5, 0.0)
     else:
-        if not isinstance(start_raw, list) or len(start_raw) != 3 or not all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
-                for c in start_raw):
-            raise FieldError(f"{src}: 'start' must be [x, y, theta] (m, m, rad)")
-        if abs(start_raw[2]) >= math.pi / 2:
-            raise FieldError(f"{src}: 'start' theta = {start_raw[2]} must be in (-pi/2, pi/2) "
-                             "(the time-state form needs the vehicle to face along the row)")
-        start = Pose(*(float(c) for c in start_raw))
+        start = _start(start_raw, src)
     cond = doc.get("conditions") or {}
     if not isinstance(cond, Mapping):
-        raise FieldError(f"{src}: 'conditions' must be a mapping")
-    unknown = set(cond) - {"detection_noise", "false_positive_rate", "slip", "slip_period",
-                           "actuator_latency"}
+        raise FieldError(f"{src}: 'conditions' must be a mapping, got {short_repr(cond)}")
+    unknown = [k for k in cond if k not in _CONDITIONS]
     if unknown:
-        raise FieldError(f"{src}: unknown condition(s) {sorted(unknown)}")
-    slip_raw = cond.get("slip", [1.0, 1.0])
-    if (not isinstance(slip_raw, list) or len(slip_raw) != 2
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in slip_raw)
-            or not 0.1 <= slip_raw[0] <= slip_raw[1] <= 1.5):
-        raise FieldError(f"{src}: 'conditions.slip' must be [lo, hi] with 0.1 <= lo <= hi <= 1.5")
+        raise FieldError(f"{src}: unknown condition(s) {_keys_text(unknown)}; expected "
+                         f"{', '.join(_CONDITIONS)}")
     conditions = Conditions(
         detection_noise=_number(cond, "detection_noise", 0.0, 0.0, 0.5, src),
         false_positive_rate=_number(cond, "false_positive_rate", 0.0, 0.0, 1.0, src),
-        slip=(float(slip_raw[0]), float(slip_raw[1])),
+        slip=_slip(cond.get("slip", [1.0, 1.0]), src),
         slip_period=_number(cond, "slip_period", 1.0, 0.01, 1e6, src),
-        actuator_latency=_number(cond, "actuator_latency", 0.0, 0.0, 2.0, src),
+        actuator_latency=_number(cond, "actuator_latency", 0.0, 0.0, MAX_ACTUATOR_LATENCY_S,
+                                 src),
     )
     return Field(lettuce=lettuce, weeds=weeds, start=start, conditions=conditions,
-                 name=str(doc.get("name", name)))
+                 name=_name(doc.get("name"), name, src))
 
 
 def load_field(path: str | Path) -> Field:
-    """Read and validate a field file (YAML)."""
+    """Read and validate a field file (YAML); FieldError names the file and the key (also for
+    bad YAML, non-UTF-8 text, an alias bomb or nesting deeper than params.MAX_YAML_DEPTH)."""
     path = Path(path)
     return field_from_dict(read_yaml(path, "field file", FieldError), str(path), name=path.stem)
 

@@ -27,7 +27,7 @@ so the detector can intersect rays with the plane of the head tops rather than t
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
@@ -35,7 +35,17 @@ from typing import Any
 
 import numpy as np
 
-from ..params import ParamError, build, check_known, load_params_file, param
+from ..params import (
+    ParamError,
+    build,
+    check_known,
+    clip,
+    finite_float,
+    load_params_file,
+    param,
+    read_yaml,
+    short_repr,
+)
 
 NODE_NAME = "camera_node"
 """The section of ``config/camera.yaml`` that holds the camera and detector parameters."""
@@ -243,13 +253,44 @@ class CameraModel:
 # ---------------------------------------------------------------------------- calibration input
 
 
-def _intrinsics_from_arrays(k: Sequence[float], d: Sequence[float], width: int, height: int,
+_K_TEXT = "a 3x3 camera matrix: 9 finite numbers, row-major (px)"
+_D_TEXT = ("0, 4, 5, 8, 12 or 14 finite distortion coefficients (plumb bob k1, k2, p1, p2, k3; "
+           "rational-model terms must be zero)")
+
+
+def _size_px(value: Any, key: str, source: str) -> int:
+    """An image size in pixels: an int, or a float holding an integer (640.0)."""
+    integral = isinstance(value, int) or (
+        isinstance(value, float) and math.isfinite(value) and value.is_integer())
+    if isinstance(value, bool) or not integral:
+        raise ParamError(f"{source}: {key} = {short_repr(value)} is not an integer; expected "
+                         "the image size in pixels")
+    return int(value)
+
+
+def _numbers(value: Any, key: str, source: str, what: str) -> np.ndarray:
+    """A flat list of finite numbers (a list, a tuple or a numpy array) -> float array."""
+    if isinstance(value, np.ndarray):
+        value = value.reshape(-1).tolist()
+    if not isinstance(value, (list, tuple)):
+        raise ParamError(f"{source}: {key} = {short_repr(value)} is not a list; expected {what}")
+    out = np.zeros(len(value))
+    for i, v in enumerate(value):
+        try:
+            out[i] = finite_float(v)
+        except ValueError as exc:
+            raise ParamError(f"{source}: {key}[{i}] = {short_repr(v)} {exc}; expected "
+                             f"{what}") from None
+    return out
+
+
+def _intrinsics_from_arrays(k: Any, d: Any, width: int, height: int,
                             base: CameraIntrinsics, source: str) -> CameraIntrinsics:
-    kk = np.asarray(k, dtype=float).reshape(-1)
-    if kk.size != 9 or not np.all(np.isfinite(kk)):
+    kk = _numbers(k, "camera matrix K", source, _K_TEXT)
+    if kk.size != 9:
         raise ParamError(f"{source}: camera matrix K must hold 9 finite numbers, got {kk.size}")
-    dd = np.asarray(d if d is not None else [], dtype=float).reshape(-1)
-    if dd.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dd)):
+    dd = _numbers(d if d is not None else [], "distortion D", source, _D_TEXT)
+    if dd.size not in (0, 4, 5, 8, 12, 14):
         raise ParamError(f"{source}: distortion D must hold 0, 4, 5, 8, 12 or 14 finite numbers "
                          f"(plumb bob / rational), got {dd.size}")
     if dd.size > 5 and np.any(dd[5:] != 0.0):
@@ -257,7 +298,7 @@ def _intrinsics_from_arrays(k: Sequence[float], d: Sequence[float], width: int, 
                          "supported; the rational-model terms must be zero")
     coeffs = np.zeros(5)
     coeffs[:min(5, dd.size)] = dd[:5]
-    flat = {"width_px": int(width), "height_px": int(height),
+    flat = {"width_px": width, "height_px": height,
             "fx": float(kk[0]), "fy": float(kk[4]), "cx": float(kk[2]), "cy": float(kk[5]),
             "k1": coeffs[0], "k2": coeffs[1], "p1": coeffs[2], "p2": coeffs[3],
             "k3": coeffs[4], "calibration_file": base.calibration_file}
@@ -271,41 +312,77 @@ def intrinsics_from_camera_info(info: Mapping[str, Any],
     Accepts the message fields (``width``, ``height``, ``k`` or ``K`` as 9 numbers, ``d`` or
     ``D``) and the ROS ``camera_calibration`` YAML layout (``image_width``, ``image_height``,
     ``camera_matrix: {data: [...]}``, ``distortion_coefficients: {data: [...]}``). Only the
-    plumb-bob model is supported. Raises ParamError naming the missing or invalid key.
+    plumb-bob model is supported. Raises ParamError naming the missing or invalid key (a
+    size that is not an integer, a number too large for a float, a matrix without ``data``).
     """
     def pick(*names: str) -> Any:
         for n in names:
             if n in info:
                 v = info[n]
-                return v.get("data") if isinstance(v, Mapping) else v
+                if isinstance(v, Mapping):
+                    if "data" not in v:
+                        raise ParamError(f"{source}: {n} is a mapping without 'data'; expected "
+                                         "{rows: R, cols: C, data: [...]}")
+                    return v["data"]
+                return v
         raise ParamError(f"{source}: missing {' or '.join(repr(n) for n in names)}")
 
     model = info.get("distortion_model", "plumb_bob")
     if model not in ("plumb_bob", "", None):
-        raise ParamError(f"{source}: distortion_model {model!r} is not supported; "
+        raise ParamError(f"{source}: distortion_model {short_repr(model)} is not supported; "
                          "expected 'plumb_bob'")
-    try:
-        width = int(pick("width", "image_width"))
-        height = int(pick("height", "image_height"))
-    except (TypeError, ValueError):
-        raise ParamError(f"{source}: width and height must be integers") from None
+    width = _size_px(pick("width", "image_width"), "width", source)
+    height = _size_px(pick("height", "image_height"), "height", source)
     k = pick("k", "K", "camera_matrix")
+    d = pick("d", "D", "distortion_coefficients") if any(
+        n in info for n in ("d", "D", "distortion_coefficients")) else []
+    return _intrinsics_from_arrays(k, d, width, height, CameraIntrinsics(), source)
+
+
+def _cv_reason(exc: BaseException) -> str:
+    """The short reason of a cv2.error (or of the SystemError the binding wraps one in)."""
+    cause = exc.__cause__ or exc.__context__ or exc
+    parts = [str(getattr(cause, a, "") or "") for a in ("err", "func")]
+    text = max(parts, key=len) or (str(cause).strip().splitlines() or [""])[-1]
+    return clip(text.strip(), 160)
+
+
+def _opencv_size(fs: Any, key: str, source: str) -> int:
+    """``image_width`` / ``image_height`` of an OpenCV FileStorage: an integer node."""
+    node = fs.getNode(key)
+    if node.empty():
+        raise ParamError(f"{source}: missing {key!r} (the image size in pixels)")
+    if node.isInt():
+        return int(node.real())
+    if node.isReal():
+        return _size_px(float(node.real()), key, source)
+    raise ParamError(f"{source}: {key} is not a number; expected the image size in pixels")
+
+
+def _opencv_matrix(fs: Any, key: str, source: str, what: str) -> np.ndarray | None:
+    """An ``!!opencv-matrix`` node as a float array (None if absent); ParamError otherwise."""
+    import cv2
+
+    node = fs.getNode(key)
+    if node.empty():
+        return None
+    if not node.isMap():
+        raise ParamError(f"{source}: {key} is not an !!opencv-matrix; expected {what}")
     try:
-        d = pick("d", "D", "distortion_coefficients")
-    except ParamError:
-        d = []
-    try:
-        return _intrinsics_from_arrays(k, d, width, height, CameraIntrinsics(), source)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, ParamError):
-            raise
-        raise ParamError(f"{source}: K and D must be lists of numbers ({exc})") from None
+        mat = node.mat()
+    except (cv2.error, SystemError) as exc:
+        raise ParamError(f"{source}: {key} is not a valid !!opencv-matrix "
+                         f"({_cv_reason(exc)}); expected {what}") from None
+    if mat is None:
+        raise ParamError(f"{source}: {key} is not a valid !!opencv-matrix; expected {what}")
+    return np.asarray(mat, dtype=float)
 
 
 def intrinsics_from_opencv_yaml(path: str | Path) -> CameraIntrinsics:
     """Intrinsics from an OpenCV calibration file (``%YAML:1.0`` FileStorage, as written by
-    ``calibrateCamera`` samples): ``camera_matrix``, ``distortion_coefficients``,
-    ``image_width``, ``image_height``. Raises ParamError naming the file and the key."""
+    ``calibrateCamera`` samples): ``camera_matrix`` (3x3), ``distortion_coefficients``,
+    ``image_width``, ``image_height``. Raises ParamError naming the file and the key; a file
+    OpenCV cannot parse (truncated, binary, a scalar) is a ParamError too."""
     import cv2  # local: keep camera_model importable for pure-geometry use
 
     path = Path(path)
@@ -313,43 +390,51 @@ def intrinsics_from_opencv_yaml(path: str | Path) -> CameraIntrinsics:
         raise ParamError(f"{path}: calibration file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise ParamError(f"{path}: not an OpenCV FileStorage file: {exc}") from None
+    except (cv2.error, SystemError) as exc:  # SystemError: a parse error inside the binding
+        raise ParamError(f"{path}: not a readable OpenCV FileStorage file "
+                         f"({_cv_reason(exc)}); expected a "
+                         "%YAML:1.0 calibration with camera_matrix, distortion_coefficients, "
+                         "image_width and image_height") from None
     try:
         if not fs.isOpened():
             raise ParamError(f"{path}: cannot open as OpenCV FileStorage")
-        k = fs.getNode("camera_matrix").mat()
+        if not fs.root().isMap():
+            raise ParamError(f"{path}: expected a mapping with camera_matrix, "
+                             "distortion_coefficients, image_width and image_height")
+        k = _opencv_matrix(fs, "camera_matrix", str(path), "a 3x3 matrix (px)")
         if k is None:
             raise ParamError(f"{path}: missing 'camera_matrix' (a 3x3 opencv-matrix)")
-        dnode = fs.getNode("distortion_coefficients")
-        d = dnode.mat() if not dnode.empty() else None
-        w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if w.empty() or h.empty():
-            raise ParamError(f"{path}: missing 'image_width' / 'image_height'")
+        if k.shape != (3, 3):
+            raise ParamError(f"{path}: camera_matrix is {'x'.join(map(str, k.shape))}; "
+                             "expected a 3x3 matrix (px)")
+        d = _opencv_matrix(fs, "distortion_coefficients", str(path),
+                           "a 1xN or Nx1 matrix of " + _D_TEXT)
+        if d is not None and d.ndim == 2 and min(d.shape) != 1:
+            raise ParamError(f"{path}: distortion_coefficients is "
+                             f"{'x'.join(map(str, d.shape))}; expected 1xN or Nx1")
+        w = _opencv_size(fs, "image_width", str(path))
+        h = _opencv_size(fs, "image_height", str(path))
         return _intrinsics_from_arrays(k.reshape(-1), [] if d is None else d.reshape(-1),
-                                       int(w.real()), int(h.real()), CameraIntrinsics(),
-                                       str(path))
+                                       w, h, CameraIntrinsics(), str(path))
     finally:
         fs.release()
 
 
 def load_calibration(path: str | Path) -> CameraIntrinsics:
-    """Intrinsics from either an OpenCV ``%YAML:1.0`` file or a ROS camera_info YAML."""
+    """Intrinsics from either an OpenCV ``%YAML:1.0`` file or a ROS camera_info YAML.
+    Raises ParamError naming the file and what was expected."""
     path = Path(path)
     try:
-        head = path.read_text(errors="replace")[:64]
+        with path.open("rb") as f:
+            head = f.read(64)
     except OSError as exc:
         raise ParamError(f"{path}: cannot read calibration file: {exc.strerror}") from None
-    if head.lstrip().startswith("%YAML"):
+    if head.lstrip().startswith(b"%YAML"):
         return intrinsics_from_opencv_yaml(path)
-    import yaml
-
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ParamError(f"{path}: not valid YAML: {exc}") from None
+    doc = read_yaml(path, "calibration file")
     if not isinstance(doc, Mapping):
-        raise ParamError(f"{path}: expected a camera_info mapping")
+        raise ParamError(f"{path}: expected a camera_info mapping (width, height, k, d or "
+                         "image_width, image_height, camera_matrix, distortion_coefficients)")
     return intrinsics_from_camera_info(doc, str(path))
 
 

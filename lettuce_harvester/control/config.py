@@ -14,7 +14,15 @@ from typing import Any
 
 import yaml
 
-from ..params import build, check_known, config_dir, load_params_file, parse_overrides, to_flat
+from ..params import (
+    build,
+    check_known,
+    config_dir,
+    load_params_file,
+    parse_overrides,
+    to_flat,
+    with_overrides,
+)
 from ..perception.tracking import TrackingParams
 from .controller import RowController
 from .geometry import CameraWindow, VehicleGeometry
@@ -84,8 +92,9 @@ def load_controller_config(path: str | Path | None = None, preset: str = "mpc",
     if preset not in PRESETS:
         raise ValueError(f"unknown controller {preset!r}; expected one of {', '.join(PRESETS)}")
     flat.update(PRESETS[preset])
-    flat.update(parse_overrides(overrides))
-    return config_from_flat(flat, str(path))
+    over = parse_overrides(overrides, groups=GROUPS)  # a bad override names --set
+    flat.update(over)
+    return config_from_flat(flat, with_overrides(str(path), over))
 
 
 def make_controller(cfg: ControllerConfig, keep_solve_times: bool = True) -> RowController:

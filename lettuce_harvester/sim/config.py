@@ -48,9 +48,11 @@ GROUPS: dict[str, type] = {"sim": SimParams, "vehicle": VehicleGeometry}
 
 
 def load_sim_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> SimConfig:
+    """The params file (default: the package's config/sim_vehicle.yaml), then ``key=value``
+    overrides; ParamError names the file, or ``--set`` for a bad override."""
     path = Path(path) if path is not None else config_dir() / "sim_vehicle.yaml"
     flat = load_params_file(path, NODE_NAME)
-    flat.update(parse_overrides(overrides))
+    flat.update(parse_overrides(overrides, groups=GROUPS))  # a bad override names --set
     check_known(flat, GROUPS, str(path))
     return SimConfig(**{p: build(cls, flat, p, str(path)) for p, cls in GROUPS.items()})
 

@@ -16,6 +16,7 @@ from typing import Any
 import can
 
 from ..params import (
+    MAX_ACTUATOR_LATENCY_S,
     ParamError,
     build,
     check_known,
@@ -110,8 +111,10 @@ class EcuParams:
     """The actuator-ECU emulator: relays, its own watchdog and its status frames."""
 
     switching_delay_s: float = param(0.0, "relay delay from accepted frame to tracks switched, "
-                                     "seconds (0 = ideal; real relays ~0.01-0.02)",
-                                     lo=0.0, hi=1.0)
+                                     "seconds (0 = ideal; real relays ~0.01-0.02; the "
+                                     "simulator's --can virtual sets it to the field's "
+                                     "actuator latency, hence the same limit)",
+                                     lo=0.0, hi=MAX_ACTUATOR_LATENCY_S)
     watchdog_timeout_s: float = param(0.2, "no valid TRACK_CMD for this long -> both relays "
                                       "open, seconds", lo=0.01, hi=10.0)
     status_period_s: float = param(0.04, "cyclic TRACK_STATUS period, seconds", lo=0.005, hi=1.0)

@@ -49,10 +49,12 @@ def make_actuators(fld: Field, sim: SimConfig) -> Actuators:
         from .can_actuators import CanActuators  # python-can only when asked for
 
         if fld.conditions.actuator_latency > 0.0:
-            from ..can.config import EcuParams
+            from ..can.config import BridgeParams, EcuParams
 
-            return CanActuators(ecu_params=EcuParams(
-                switching_delay_s=fld.conditions.actuator_latency))
+            latency = fld.conditions.actuator_latency  # the status lags the command this long
+            tolerance = BridgeParams().mismatch_tolerance_s + latency
+            return CanActuators(BridgeParams(mismatch_tolerance_s=tolerance),
+                                EcuParams(switching_delay_s=latency))
         return CanActuators()
     return DirectActuators(fld.conditions.actuator_latency)
 

@@ -364,7 +364,7 @@ class _BoundedConstructor(SafeConstructor):
                                    "too large", node.start_mark)
         try:
             return SafeConstructor.construct_object(self, node, deep)
-        except (ValueError, TypeError, OverflowError) as exc:
+        except (ValueError, TypeError, LookupError, ArithmeticError) as exc:  # ``!!float ''``
             raise ConstructorError(None, None, f"cannot read {short_repr(node.value, 60)} as "
                                    f"{node.tag.rsplit(':', 1)[-1]}: {clip(str(exc), 120)}",
                                    node.start_mark) from None
@@ -427,7 +427,7 @@ def parse_yaml(text: str, source: str, error: type[ValueError] = ParamError,
         return ld.get_single_data()
     except yaml.YAMLError as exc:
         raise error(f"{source}: not valid YAML{_yaml_reason(exc)}") from None
-    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # belt and braces
+    except (ValueError, TypeError, LookupError, ArithmeticError, RecursionError) as exc:
         raise error(f"{source}: not valid YAML: {clip(str(exc), 200)}") from None
     finally:
         if ld is not None:
@@ -441,10 +441,9 @@ def _decode(data: bytes) -> str:
     return data.decode("utf-8")
 
 
-def read_yaml(path: str | Path, what: str, error: type[ValueError] = ParamError) -> Any:
-    """Parse one YAML file; an unreadable file, a file over MAX_YAML_BYTES, text that is not
-    UTF-8, bad YAML or a document over the limits of ``parse_yaml`` raises ``error`` naming
-    the file (``what`` says which kind of file, e.g. "parameters file")."""
+def read_text(path: str | Path, what: str, error: type[ValueError] = ParamError) -> str:
+    """A small text file's content: an unreadable file, a file over MAX_YAML_BYTES or text that
+    is not UTF-8 raises ``error`` naming the file (``what``: e.g. "parameters file")."""
     path = Path(path)
     try:
         with path.open("rb") as f:
@@ -455,11 +454,17 @@ def read_yaml(path: str | Path, what: str, error: type[ValueError] = ParamError)
         raise error(f"{path}: {what} is larger than {MAX_YAML_BYTES // 2**20} MiB; expected a "
                     "small YAML file")
     try:
-        text = _decode(data)
+        return _decode(data)
     except UnicodeDecodeError as exc:
         raise error(f"{path}: {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} at "
                     f"offset {exc.start}); expected a UTF-8 YAML file") from None
-    return parse_yaml(text, str(path), error)
+
+
+def read_yaml(path: str | Path, what: str, error: type[ValueError] = ParamError) -> Any:
+    """Parse one YAML file; an unreadable file, a file over MAX_YAML_BYTES, text that is not
+    UTF-8, bad YAML or a document over the limits of ``parse_yaml`` raises ``error`` naming
+    the file (``what`` says which kind of file, e.g. "parameters file")."""
+    return parse_yaml(read_text(path, what, error), str(path), error)
 
 
 def _some_keys(mapping: Mapping[Any, Any], at_most: int = 10) -> str:

@@ -353,6 +353,42 @@ def test_binary_opencv_calibration_file(tmp_path: Path) -> None:
             load_calibration(path)
 
 
+def test_opencv_matrix_without_cols_does_not_corrupt_the_heap(tmp_path: Path) -> None:
+    """Found by the fuzzer: OpenCV 5.1's FileNode.mat() of an !!opencv-matrix with rows but no
+    cols corrupts the heap (``free(): invalid pointer``, the process dies later). The loader
+    checks the node itself first. In a child process with glibc's malloc checks, so a
+    regression kills the child, not the test run."""
+    path = _write(tmp_path, "calib.yaml", CV_GOOD.replace("   cols: 3\n", "", 1))
+    code = ("import sys\nfrom lettuce_harvester.params import ParamError\n"
+            "from lettuce_harvester.perception.camera_model import load_calibration\n"
+            "for _ in range(5):\n    try:\n        load_calibration(sys.argv[1])\n"
+            "    except ParamError as exc:\n        msg = str(exc)\nprint(msg)\n")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "MALLOC_CHECK_": "3"}
+    debug = Path("/usr/lib/x86_64-linux-gnu/libc_malloc_debug.so.0")
+    if debug.exists():
+        env["LD_PRELOAD"] = str(debug)
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                          text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr[-500:]
+    assert "camera_matrix is not a valid !!opencv-matrix ('cols' must be an integer)" in \
+        done.stdout
+
+
+def test_opencv_file_that_is_not_utf8(tmp_path: Path) -> None:
+    """Found by the fuzzer: OpenCV hands back the bytes of a bad 'dt' (UnicodeDecodeError)."""
+    path = _write(tmp_path, "calib.yaml", CV_GOOD.encode().replace(b"dt: d", b"dt: \x8c(d", 1))
+    with pytest.raises(ParamError, match=r"calib\.yaml: calibration file is not UTF-8"):
+        load_calibration(path)
+
+
+@pytest.mark.parametrize("text", ["!!float ''", "!!float", "!!int ''", "!!int 0x", "2024-13-01",
+                                  "!!binary x", "!!timestamp 2024-02-30"])
+def test_scalars_the_yaml_constructor_cannot_convert(text: str) -> None:
+    """Found by the fuzzer: ``!!float ''`` raised IndexError inside PyYAML."""
+    with pytest.raises(ParamError, match=r"^--set: value of 'mpc.q': not valid YAML"):
+        parse_overrides([f"mpc.q={text}"])
+
+
 def test_good_opencv_calibration_still_loads(tmp_path: Path) -> None:
     intr = load_calibration(_write(tmp_path, "calib.yaml", CV_GOOD))
     assert (intr.width_px, intr.fx, intr.k1) == (640, 612.5, -0.12)

@@ -43,7 +43,8 @@ from ..params import (
     finite_float,
     load_params_file,
     param,
-    read_yaml,
+    parse_yaml,
+    read_text,
     short_repr,
 )
 
@@ -359,6 +360,36 @@ def _opencv_size(fs: Any, key: str, source: str) -> int:
     raise ParamError(f"{source}: {key} is not a number; expected the image size in pixels")
 
 
+_OPENCV_DT = ("u", "c", "w", "s", "i", "f", "d")
+"""Single-channel element types of an ``!!opencv-matrix`` ``dt``."""
+
+
+def _matrix_node_problem(node: Any) -> str:
+    """What is wrong with an ``!!opencv-matrix`` map ('' if nothing), checked before OpenCV
+    reads it: FileNode.mat() of a matrix with ``rows`` but no ``cols`` corrupts the heap
+    (OpenCV 5.1.0: ``free(): invalid pointer`` later), so every field is checked here."""
+    sizes = {}
+    for name in ("rows", "cols"):
+        part = node.getNode(name)
+        if part.empty() or not part.isInt():
+            return f"'{name}' must be an integer"
+        sizes[name] = int(part.real())
+        if not 1 <= sizes[name] <= 64:
+            return f"{name} = {sizes[name]} must be in [1, 64]"
+    dt = node.getNode("dt")
+    if dt.empty() or not dt.isString() or dt.string() not in _OPENCV_DT:
+        return f"'dt' must be one of {', '.join(_OPENCV_DT)} (one channel)"
+    data = node.getNode("data")
+    if data.empty() or not data.isSeq():
+        return "'data' must be a list of numbers"
+    if data.size() != sizes["rows"] * sizes["cols"]:
+        return f"'data' has {data.size()} numbers for {sizes['rows']}x{sizes['cols']}"
+    for i in range(data.size()):
+        if not (data.at(i).isInt() or data.at(i).isReal()):
+            return f"data[{i}] is not a number"
+    return ""
+
+
 def _opencv_matrix(fs: Any, key: str, source: str, what: str) -> np.ndarray | None:
     """An ``!!opencv-matrix`` node as a float array (None if absent); ParamError otherwise."""
     import cv2
@@ -368,6 +399,10 @@ def _opencv_matrix(fs: Any, key: str, source: str, what: str) -> np.ndarray | No
         return None
     if not node.isMap():
         raise ParamError(f"{source}: {key} is not an !!opencv-matrix; expected {what}")
+    problem = _matrix_node_problem(node)
+    if problem:
+        raise ParamError(f"{source}: {key} is not a valid !!opencv-matrix ({problem}); "
+                         f"expected {what}")
     try:
         mat = node.mat()
     except (cv2.error, SystemError) as exc:
@@ -388,6 +423,7 @@ def intrinsics_from_opencv_yaml(path: str | Path) -> CameraIntrinsics:
     path = Path(path)
     if not path.is_file():
         raise ParamError(f"{path}: calibration file not found")
+    read_text(path, "calibration file")  # bounded size, UTF-8 (OpenCV hands back bad bytes)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:  # SystemError: a parse error inside the binding
@@ -424,14 +460,10 @@ def load_calibration(path: str | Path) -> CameraIntrinsics:
     """Intrinsics from either an OpenCV ``%YAML:1.0`` file or a ROS camera_info YAML.
     Raises ParamError naming the file and what was expected."""
     path = Path(path)
-    try:
-        with path.open("rb") as f:
-            head = f.read(64)
-    except OSError as exc:
-        raise ParamError(f"{path}: cannot read calibration file: {exc.strerror}") from None
-    if head.lstrip().startswith(b"%YAML"):
+    text = read_text(path, "calibration file")
+    if text.lstrip().startswith("%YAML"):
         return intrinsics_from_opencv_yaml(path)
-    doc = read_yaml(path, "calibration file")
+    doc = parse_yaml(text, str(path))
     if not isinstance(doc, Mapping):
         raise ParamError(f"{path}: expected a camera_info mapping (width, height, k, d or "
                          "image_width, image_height, camera_matrix, distortion_coefficients)")

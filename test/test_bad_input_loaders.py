@@ -279,6 +279,15 @@ def test_deep_nesting_in_tune_field_and_set(tmp_path: Path) -> None:
         parse_overrides(["mpc.q=" + DEEP["flow"]])
 
 
+@pytest.mark.parametrize("value", ["[" * 3000, "!!float ''", "2024-13-01"])
+def test_tune_grid_values_that_yaml_cannot_read(value: str) -> None:
+    """Before: RecursionError, IndexError, ValueError from yaml.safe_load in parse_grid."""
+    from lettuce_harvester.tools.tune import parse_grid
+
+    with pytest.raises(ParamError, match=r"^--grid: value of 'mpc.q': not valid YAML"):
+        parse_grid([f"mpc.q={value}"], ControllerConfig())
+
+
 @pytest.mark.parametrize("loader", [None, _PyLoader], ids=["libyaml", "python"])
 def test_nesting_limit_of_both_parsers(loader: type | None) -> None:
     ok = "[" * (MAX_YAML_DEPTH - 1) + "]" * (MAX_YAML_DEPTH - 1)

@@ -43,7 +43,7 @@ from typing import Any
 import yaml
 
 from ..control.config import ControllerConfig, config_from_flat
-from ..params import ParamError
+from ..params import ParamError, parse_yaml
 from ..sim.config import SimConfig
 from ..sim.field import Field, load_field
 
@@ -114,7 +114,7 @@ def parse_grid(items: Iterable[str], base: ControllerConfig) -> dict[str, list[A
         if key in grid:
             raise ParamError(f"--grid: {key!r} given twice")
         try:
-            values = [yaml.safe_load(v) for v in _split_values(text)]
+            values = [parse_yaml(v, f"--grid: value of {key!r}") for v in _split_values(text)]
         except yaml.YAMLError as exc:
             raise ParamError(f"--grid: values of {key!r} are not valid YAML: {exc}") from None
         if not values:

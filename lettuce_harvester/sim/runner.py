@@ -9,12 +9,12 @@ from typing import Any
 
 from ..control.config import ControllerConfig, make_controller
 from ..control.controller import RowController
-from ..tools.metrics import run_metrics
 from .actuators import Actuators, DirectActuators
 from .closed_loop import RunLog, run_closed_loop, tips_array
 from .config import SimConfig
 from .field import Field
 from .ideal_camera import Camera, IdealCamera
+from .metrics import run_metrics
 
 
 @dataclass

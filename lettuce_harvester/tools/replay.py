@@ -56,7 +56,7 @@ from ..params import ParamError, build, flatten, parse_overrides
 from ..perception.tracking import HeadTracker
 from ..sim.config import SimConfig, SimParams
 from ..sim.field import Conditions, Field, field_from_dict
-from ..tools.metrics import command_changes, d_lc, run_metrics, summarise_times
+from ..sim.metrics import command_changes, d_lc, run_metrics, summarise_times
 from .bag_io import BagError, read_topics, stamp_to_ns
 from .bag_record import CUSTOM, T_COMMAND, T_DETECTIONS, T_DIAG, T_ODOM, T_STATE, T_TRUTH, TYPES
 

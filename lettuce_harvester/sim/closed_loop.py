@@ -14,7 +14,12 @@ from ..control.geometry import Pose, VehicleGeometry, tip_position
 from .actuators import Actuators, DirectActuators
 from .field import Field
 from .ideal_camera import Camera, IdealCamera
+from .metrics import d_lc
 from .plant import Plant, SlipProcess
+
+ROW_ENDS = ("row_done", "end_of_row")
+"""End reasons of a run that drove to the row's end: the tip passed the last head by the end
+margin, or the controller saw nothing more ahead (``end_of_row``)."""
 
 
 @dataclass
@@ -28,9 +33,10 @@ class RunLog:
     command: list[int] = field(default_factory=list)  # TrackCommand sent at t[k]
     status: list[str] = field(default_factory=list)
     outputs: list[ControlOutput] = field(default_factory=list)  # only with keep_outputs
-    end_reason: str = ""
+    end_reason: str = ""  # row_done | time_limit | interrupted | a controller STOP status
     wall_time_s: float = 0.0
-    complete: bool = False
+    complete: bool = False  # the row was harvested (see ``judge_run``)
+    reason: str = ""  # why not complete ("" when complete)
 
     @property
     def steps(self) -> int:
@@ -46,7 +52,8 @@ def run_closed_loop(fld: Field, controller: RowController,
     """Drive the row until the tip is ``end_margin_m`` past the last head, the controller stops,
     or ``max_time_s`` (default: three times the time to travel the row at half speed).
 
-    KeyboardInterrupt ends the run cleanly: the log is returned with ``complete = False``.
+    ``complete`` and ``reason`` are set by :func:`judge_run`. KeyboardInterrupt ends the run
+    cleanly: the log is returned with ``complete = False``, reason ``interrupted``.
     """
     geo = plant_geometry or controller.vehicle
     dt = controller.mpc.control_period_s
@@ -68,7 +75,6 @@ def run_closed_loop(fld: Field, controller: RowController,
             tip = tip_position(pose, geo.harvest_offset_m)
             if tip[1] >= y_end:
                 log.end_reason = "row_done"
-                log.complete = True
                 break
             if t > max_time_s:
                 log.end_reason = "time_limit"
@@ -84,7 +90,6 @@ def run_closed_loop(fld: Field, controller: RowController,
                 log.outputs.append(out)
             if out.command == TrackCommand.STOP:
                 log.end_reason = out.status
-                log.complete = True
                 break
             plant.drive(t, actuators.segments(t, t + dt))
             k += 1
@@ -92,9 +97,29 @@ def run_closed_loop(fld: Field, controller: RowController,
                 progress(min(1.0, (tip[1] - fld.start.y) / max(y_end - fld.start.y, 1e-9)))
     except KeyboardInterrupt:
         log.end_reason = "interrupted"
-        log.complete = False
     log.wall_time_s = time.perf_counter() - wall0
+    log.complete, log.reason = judge_run(log)
     return log
+
+
+def judge_run(log: RunLog) -> tuple[bool, str]:
+    """(complete, reason): a run is complete only when the row was harvested -- it drove to
+    the row's end (``ROW_ENDS``) and the tip passed every head (each head has a d_lc). Else
+    the reason: ``interrupted``, ``no_steps`` (e.g. a start past every head), ``time_limit``,
+    ``stopped:<status>`` (the controller stopped early, e.g. ``stopped:invalid_pose``) or
+    ``heads_unreached`` (the row ended, or the controller saw no more heads, with heads left)."""
+    if log.end_reason == "interrupted":
+        return False, "interrupted"
+    if log.steps == 0:
+        return False, "no_steps"
+    reached = np.isfinite(d_lc(tips_array(log), log.field.lettuce))
+    if bool(reached.all()) and log.end_reason in ROW_ENDS:
+        return True, ""
+    if log.end_reason == "time_limit":
+        return False, "time_limit"
+    if log.end_reason not in ROW_ENDS:
+        return False, f"stopped:{log.end_reason}"
+    return False, "heads_unreached"
 
 
 def tips_array(log: RunLog) -> np.ndarray:

@@ -80,7 +80,7 @@ def simulate(fld: Field, cfg: ControllerConfig, sim: SimConfig | None = None,
                           log.steps, log.steps * dt, log.wall_time_s)
     metrics.update({"field": fld.name, "controller": cfg.mpc.policy if cfg.mpc.policy != "mpc"
                     else f"mpc/{cfg.mpc.solver}", "end_reason": log.end_reason,
-                    "complete": log.complete,
+                    "complete": log.complete, "reason": log.reason,
                     "deadline_misses": controller.stats.deadline_misses,
                     "rejected_outliers": controller.gate.rejected,
                     "nonfinite_detections": controller.stats.nonfinite_detections})

@@ -108,9 +108,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print("d_lc (mm): " + " ".join("-" if v is None else f"{1000 * v:+.1f}"
                                        for v in m["d_lc"]))
     if not result.log.complete:
-        print("run did not complete: " + result.log.end_reason, file=sys.stderr)
-        return 130 if result.log.end_reason == "interrupted" else 1
+        print("lettuce-harvester: " + _incomplete_text(result), file=sys.stderr)
+        return 130 if result.log.reason == "interrupted" else 1
     return 0
+
+
+def _incomplete_text(result: Any) -> str:
+    m = result.metrics
+    return (f"run did not complete: {result.log.reason} (end: {result.log.end_reason}, "
+            f"{m['heads_reached']} of {m['heads']} heads reached)")
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -132,6 +138,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"field: {fld.name} ({len(fld.lettuce)} heads)  -- paper Table 3: proposed 117, "
               "law 1 3185, law 2 10 switchings")
         print(_table(rows))
+    for n, r in results.items():
+        if not r.log.complete:
+            print(f"lettuce-harvester: {n}: {_incomplete_text(r)}", file=sys.stderr)
     return 0 if all(r.log.complete for r in results.values()) else 1
 
 

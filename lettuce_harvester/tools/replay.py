@@ -470,7 +470,8 @@ class ClosedLoopResult:
 
 def _brief(m: dict[str, Any]) -> dict[str, Any]:
     keys = ("heads", "heads_reached", "max_abs_d_lc", "mean_abs_d_lc", "within_10mm",
-            "command_changes", "track_toggles", "steps", "d_lc", "end_reason", "complete")
+            "command_changes", "track_toggles", "steps", "d_lc", "end_reason", "complete",
+            "reason")
     return {k: m[k] for k in keys if k in m}
 
 

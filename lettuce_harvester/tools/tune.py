@@ -147,7 +147,7 @@ def evaluate_task(task: tuple[int, int, dict[str, Any], TuneRow]) -> tuple[int, 
     res = simulate(row.field, cfg, row.sim)
     m = res.metrics
     keep = ("d_lc", "heads", "heads_reached", "max_abs_d_lc", "mean_abs_d_lc",
-            "command_changes", "track_toggles", "steps", "end_reason", "complete",
+            "command_changes", "track_toggles", "steps", "end_reason", "complete", "reason",
             "deadline_misses", "solve_time_ms")
     out = {k: m[k] for k in keep}
     out["budget_exceeded"] = res.controller.stats.budget_exceeded

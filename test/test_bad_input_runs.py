@@ -78,3 +78,18 @@ def test_compare_with_an_unharvested_row_exits_1(capsys: pytest.CaptureFixture[s
     doc = json.loads(cap.out)
     assert all(not m["complete"] and m["reason"] == "heads_unreached" for m in doc.values())
     assert "mpc: run did not complete" in cap.err
+
+
+# ------------------------------------------------------ item 8: compare names what it ran
+
+
+@pytest.mark.parametrize("key", ["mpc.policy=onoff", "mpc.solver=neighbourhood",
+                                 " mpc.switch_penalty = 0.3"])
+def test_compare_refuses_overriding_what_it_sets_itself(
+        key: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """``compare --set mpc.policy=onoff`` would print four rows named after four controllers
+    that all ran the same on-off law: refused (exit 2) before any run, naming the key."""
+    assert main(["compare", "--set", key, "--json"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and key.partition("=")[0].strip() in cap.err
+    assert "compare sets this itself" in cap.err

@@ -119,9 +119,22 @@ def _incomplete_text(result: Any) -> str:
             f"{m['heads_reached']} of {m['heads']} heads reached)")
 
 
+def _preset_keys_set(overrides: Sequence[str]) -> list[str]:
+    """The ``--set`` keys that a controller preset defines (compare sets those itself)."""
+    own = {k for p in PRESETS.values() for k in p}
+    return sorted({item.partition("=")[0].strip() for item in overrides} & own)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from ..sim.runner import simulate
 
+    clash = _preset_keys_set(args.set or [])
+    if clash:
+        raise ParamError(
+            f"--set {', '.join(clash)}: compare sets this itself for each controller ("
+            + "; ".join(f"{n}: {', '.join(f'{k}={v}' for k, v in p.items()) or 'defaults'}"
+                        for n, p in PRESETS.items())
+            + "); to run another controller use simulate --controller NAME --set ...")
     results = {}
     for name in PRESETS:
         fld, cfg, sim = _load(args, name)

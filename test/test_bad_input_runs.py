@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lettuce_harvester.control.config import load_controller_config
@@ -93,3 +95,100 @@ def test_compare_refuses_overriding_what_it_sets_itself(
     cap = capsys.readouterr()
     assert cap.out == "" and key.partition("=")[0].strip() in cap.err
     assert "compare sets this itself" in cap.err
+
+
+# --------------------------------------------------------- item 9: output paths, --force
+
+
+@pytest.fixture
+def no_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fail the test if a simulation starts: the refusal must come before the run."""
+    import lettuce_harvester.sim.runner as runner
+
+    def boom(*a: object, **k: object) -> None:
+        raise AssertionError("the run started before the output path was checked")
+
+    monkeypatch.setattr(runner, "simulate", boom)
+
+
+def _bad_paths(tmp: Path) -> dict[str, Path]:
+    f = tmp / "a_file"
+    f.write_text("x")
+    return {"is_file": f, "under_file": f / "sub"}
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "compare"])
+@pytest.mark.parametrize("kind", ["is_file", "under_file"])
+def test_unusable_out_exits_2_before_the_run(cmd: str, kind: str, tmp_path: Path, no_run: None,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    path = _bad_paths(tmp_path)[kind]
+    assert main([cmd, "--scenario", "paper", "--out", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and str(path) in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("kind", ["is_file", "under_file", "exists"])
+def test_unusable_bag_path_exits_2_before_the_run(kind: str, tmp_path: Path, no_run: None,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("rosbags")
+    paths = _bad_paths(tmp_path)
+    paths["exists"] = tmp_path
+    path = paths[kind]
+    assert main(["simulate", "--bag", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "--bag" in err and str(path) in err
+
+
+def test_out_refuses_to_replace_outputs_unless_force(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """An existing metrics.json (or trajectory.png) in --out is refused, naming it, before the
+    run; --force replaces them (atomically: no temporary files are left)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")
+    argv = ["simulate", "--field", str(_short_file(tmp_path)), "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(out / "metrics.json") in err and "--force" in err
+    assert (out / "metrics.json").read_text() == "{}"
+    assert main([*argv, "--force"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["heads"] == 3
+    assert sorted(p.name for p in out.iterdir()) == ["d_lc_hist_mpc.png", "metrics.json",
+                                                     "trajectory.png"]
+    assert main(argv) == 2  # trajectory.png and the histogram exist now too
+    assert "trajectory.png" in capsys.readouterr().err
+
+
+def _short_file(tmp: Path) -> Path:
+    from lettuce_harvester.sim.field import save_field
+
+    path = tmp / "short.yaml"
+    save_field(_short(), path)
+    return path
+
+
+def test_detect_overlays_of_same_named_images_do_not_overwrite(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """a/x.jpg and b/x.png both produce an overlay (x_heads.png, x_heads-2.png, named in the
+    JSON); an existing overlay is refused unless --force; --out that is a file exits 2."""
+    cv2 = pytest.importorskip("cv2")
+    img = np.full((480, 640, 3), 90, np.uint8)
+    cv2.circle(img, (320, 240), 40, (40, 200, 40), -1)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    cv2.imwrite(str(tmp_path / "a" / "x.jpg"), img)
+    cv2.imwrite(str(tmp_path / "b" / "x.png"), img)
+    out = tmp_path / "out"
+    argv = ["detect", str(tmp_path / "a" / "x.jpg"), str(tmp_path / "b" / "x.png"),
+            "--out", str(out), "--json"]
+    assert main(argv) == 0
+    recs = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [r["overlay"] for r in recs] == [str(out / "x_heads.png"), str(out / "x_heads-2.png")]
+    assert sorted(p.name for p in out.iterdir()) == ["x_heads-2.png", "x_heads.png"]
+    assert main(argv) == 2
+    assert str(out / "x_heads.png") in capsys.readouterr().err
+    assert main([*argv, "--force"]) == 0
+    capsys.readouterr()
+    assert main(["detect", str(tmp_path / "a" / "x.jpg"), "--out", str(tmp_path / "a" / "x.jpg")
+                 ]) == 2
+    assert "is a file" in capsys.readouterr().err

@@ -29,8 +29,13 @@ def record_run(path: Path, result: SimResult, storage: str = "mcap",
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import format_report, replay, write_outputs
+    from .outputs import check_new_file, prepare_dir
+    from .replay import format_report, output_names, replay, write_outputs
 
+    if args.save_field:
+        check_new_file(args.save_field, "--save-field", args.force)
+    if args.out:
+        prepare_dir(args.out, "--out", output_names(args.mode), args.force)
     rep = replay(args.bag, args.params, args.set or [], args.mode)
     if args.save_field:
         if rep.closed_loop is None:
@@ -41,8 +46,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         else:
             recon = rep.closed_loop.reconstruction
         from ..sim.field import save_field
+        from .outputs import atomic_path
 
-        save_field(recon.field, args.save_field)
+        with atomic_path(args.save_field) as tmp:
+            save_field(recon.field, tmp)
         rep.notes.append(f"reconstructed row saved to {args.save_field}")
     if args.out:
         write_outputs(rep, Path(args.out))
@@ -87,6 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save-field", metavar="FILE", help="write the reconstructed row (field "
                    "file) for simulate --field")
     p.add_argument("--out", metavar="DIR", help="folder for replay.json and plots")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --save-field file or outputs in --out")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_replay)
 

@@ -68,18 +68,38 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _output_names(controllers: Sequence[str]) -> list[str]:
+    """The files ``--out`` receives for these controllers."""
+    return ["trajectory.png", *(f"d_lc_hist_{n}.png" for n in controllers), "metrics.json"]
+
+
+def _check_outputs(args: argparse.Namespace, controllers: Sequence[str]) -> None:
+    """Refuse unusable or occupied output paths before the run (exit 2, naming the path)."""
+    from .outputs import check_new_dir, prepare_dir
+
+    if args.out:
+        prepare_dir(args.out, "--out", _output_names(controllers), args.force)
+    if getattr(args, "bag", None):
+        import importlib.util
+
+        if importlib.util.find_spec("rosbags") is None:
+            raise ValueError("--bag needs the optional extra 'bag' (pip install "
+                             "'rosbags==0.11.9')")
+        check_new_dir(args.bag, "--bag")
+
+
 def _write_outputs(out: Path, fld: Field, results: dict[str, Any]) -> None:
     from ..sim.closed_loop import tips_array
+    from .outputs import atomic_path, write_text
     from .plots import plot_histogram, plot_trajectory
 
-    out.mkdir(parents=True, exist_ok=True)
-    plot_trajectory(out / "trajectory.png", fld,
-                    {name: tips_array(r.log) for name, r in results.items()})
+    with atomic_path(out / "trajectory.png") as tmp:
+        plot_trajectory(tmp, fld, {name: tips_array(r.log) for name, r in results.items()})
     for name, r in results.items():
-        plot_histogram(out / f"d_lc_hist_{name}.png", r.metrics["d_lc"],
-                       f"d_lc histogram: {name} ({fld.name})")
+        with atomic_path(out / f"d_lc_hist_{name}.png") as tmp:
+            plot_histogram(tmp, r.metrics["d_lc"], f"d_lc histogram: {name} ({fld.name})")
     metrics = {name: r.metrics for name, r in results.items()}
-    (out / "metrics.json").write_text(json.dumps(
+    write_text(out / "metrics.json", json.dumps(
         metrics if len(metrics) > 1 else next(iter(metrics.values())), indent=2))
 
 
@@ -87,6 +107,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.runner import simulate
 
     fld, cfg, sim = _load(args, args.controller)
+    _check_outputs(args, [args.controller])
     show = _progress(not args.json and sys.stderr.isatty())
     result = simulate(fld, cfg, sim, keep_outputs=bool(args.bag), progress=show)
     if show:
@@ -135,6 +156,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
             + "; ".join(f"{n}: {', '.join(f'{k}={v}' for k, v in p.items()) or 'defaults'}"
                         for n, p in PRESETS.items())
             + "); to run another controller use simulate --controller NAME --set ...")
+    for name in PRESETS:  # bad parameters of any controller: exit 2 before the first run
+        _load(args, name)
+    _check_outputs(args, list(PRESETS))
     results = {}
     for name in PRESETS:
         fld, cfg, sim = _load(args, name)
@@ -191,6 +215,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
                    help="actuator path: direct, or through the CAN bridge and ECU emulator")
     p.add_argument("--seed", type=int, help="seed of all random processes")
     p.add_argument("--out", help="folder for plots and metrics.json")
+    p.add_argument("--force", action="store_true",
+                   help="replace outputs that exist already in --out")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 

@@ -44,7 +44,10 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--camera", metavar="FILE",
                    help="camera params file (config/camera.yaml layout) or a calibration file "
                    "(OpenCV %%YAML:1.0 / ROS camera_info); default: the package's camera.yaml")
-    p.add_argument("--out", metavar="DIR", help="write <name>_heads.png overlays into DIR")
+    p.add_argument("--out", metavar="DIR", help="write <name>_heads.png overlays into DIR "
+                   "(<name>_heads-2.png, ... when two images share a name)")
+    p.add_argument("--force", action="store_true",
+                   help="replace overlays that exist already in --out")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object per image (JSON lines) instead of a table")
     p.set_defaults(func=run)
@@ -157,12 +160,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"detect: {exc}", file=sys.stderr)
         return 2
     out_dir = Path(args.out) if args.out else None
+    targets = overlay_names(args.images)
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        from .outputs import OutputError, prepare_dir
+
+        try:
+            prepare_dir(out_dir, "--out", targets, getattr(args, "force", False))
+        except OutputError as exc:
+            print(f"detect: {exc}", file=sys.stderr)
+            return 2
     cache: dict[tuple[int, int], LettuceDetector] = {}
     status = 0
-    for path in args.images:
+    for path, name in zip(args.images, targets, strict=True):
         record, image, result, camera = detect_file(path, base, params, cache)
+        if out_dir is not None and image is not None and result is not None and camera:
+            record["overlay"] = str(out_dir / name)
         if record["error"]:
             status = 1
             if not args.json:
@@ -172,8 +184,25 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print_table(record)
         if out_dir is not None and image is not None and result is not None and camera:
-            target = out_dir / f"{Path(path).stem}_heads.png"
+            target = out_dir / name
             if not cv2.imwrite(str(target), overlay(image, result, camera)):
                 print(f"detect: cannot write {target}", file=sys.stderr)
                 status = 1
     return status
+
+
+def overlay_names(images: list[str]) -> list[str]:
+    """The overlay file name of each image: ``<stem>_heads.png``; images sharing a stem
+    (``a/x.jpg``, ``b/x.png``) get ``<stem>_heads-2.png``, ``-3``, ... in argument order, so
+    no overlay overwrites another."""
+    used: set[str] = set()
+    out = []
+    for path in images:
+        stem = Path(path).stem
+        name, k = f"{stem}_heads.png", 1
+        while name.lower() in used:  # case-insensitive: also distinct on macOS / Windows
+            k += 1
+            name = f"{stem}_heads-{k}.png"
+        used.add(name.lower())
+        out.append(name)
+    return out

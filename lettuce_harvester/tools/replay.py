@@ -609,13 +609,24 @@ def format_report(rep: ReplayReport) -> str:
     return "\n".join(lines)
 
 
+def output_names(mode: str) -> list[str]:
+    """The files :func:`write_outputs` writes for a replay in ``mode``."""
+    names = ["replay.json"]
+    if mode in ("open", "both"):
+        names.append("commands.png")
+    if mode in ("closed", "both"):
+        names += ["trajectory.png", "d_lc.png"]
+    return names
+
+
 def write_outputs(rep: ReplayReport, out: Path) -> list[Path]:
-    """replay.json and plots (commands over time, tip paths, d_lc per head) into ``out``."""
+    """replay.json and plots (commands over time, tip paths, d_lc per head) into ``out``
+    (created if needed), each written atomically."""
+    from .outputs import atomic_path, write_text
     from .plots import _plt, plot_trajectory
 
     out.mkdir(parents=True, exist_ok=True)
-    files = [out / "replay.json"]
-    files[0].write_text(json.dumps(rep.to_dict(), indent=2))
+    files = [write_text(out / "replay.json", json.dumps(rep.to_dict(), indent=2))]
     plt = _plt()
     if rep.open_loop is not None:
         ol = rep.open_loop
@@ -629,13 +640,15 @@ def write_outputs(rep: ReplayReport, out: Path) -> list[Path]:
         ax.set_xlabel("t (s)")
         ax.legend(loc="upper right", fontsize=7)
         fig.tight_layout()
-        fig.savefig(out / "commands.png", dpi=100)
+        with atomic_path(out / "commands.png") as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         files.append(out / "commands.png")
     if rep.closed_loop is not None:
         cl = rep.closed_loop
-        plot_trajectory(out / "trajectory.png", cl.reconstruction.field,
-                        {"recorded": cl.recorded_tips, "re-sim": cl.resim_tips})
+        with atomic_path(out / "trajectory.png") as tmp:
+            plot_trajectory(tmp, cl.reconstruction.field,
+                            {"recorded": cl.recorded_tips, "re-sim": cl.resim_tips})
         files.append(out / "trajectory.png")
         fig, ax = plt.subplots(figsize=(6, 3))
         heads = cl.reconstruction.field.lettuce
@@ -645,7 +658,8 @@ def write_outputs(rep: ReplayReport, out: Path) -> list[Path]:
         ax.set_ylabel("d_lc (mm)")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(out / "d_lc.png", dpi=100)
+        with atomic_path(out / "d_lc.png") as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         files.append(out / "d_lc.png")
     return files

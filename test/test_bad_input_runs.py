@@ -13,6 +13,7 @@ import pytest
 
 from lettuce_harvester.control.config import load_controller_config
 from lettuce_harvester.control.geometry import Pose
+from lettuce_harvester.params import ParamError
 from lettuce_harvester.sim.config import SimConfig
 from lettuce_harvester.sim.field import Field
 from lettuce_harvester.sim.runner import simulate
@@ -192,3 +193,85 @@ def test_detect_overlays_of_same_named_images_do_not_overwrite(
     assert main(["detect", str(tmp_path / "a" / "x.jpg"), "--out", str(tmp_path / "a" / "x.jpg")
                  ]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- items 2-4: tune
+
+
+def _tune(argv: list[str]) -> int:
+    pytest.importorskip("rosbags")
+    return main(["tune", *argv])
+
+
+@pytest.mark.parametrize("grid, extra", [
+    ("mpc.switch_penalty=5,10", ["--max-dlc", "1"]),  # feasible d_lc impossible
+    ("tracking.confirm_hits=1000,999", []),  # runs that reach 4 of 10 heads
+])
+def test_tune_without_a_feasible_point_writes_no_best(
+        grid: str, extra: list[str], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """No complete point within --max-dlc: exit 1, best null, complete false with a reason,
+    no best_params.yaml; a best_params.yaml left by an earlier sweep is moved aside (--force
+    is needed to reuse the folder), so no stale file passes for this sweep's result."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "best_params.yaml").write_text("old: true\n")
+    argv = ["--scenario", "paper", "--grid", grid, *extra, "--out", str(out), "--json"]
+    assert _tune(argv) == 2  # occupied folder: refused before any run
+    assert "best_params.yaml" in capsys.readouterr().err
+    assert _tune([*argv, "--force"]) == 1
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["best"] is None and doc["feasible"] == []
+    assert doc["complete"] is False and doc["reason"] == "no_feasible_point"
+    assert not (out / "best_params.yaml").exists()
+    assert (out / "best_params.yaml.stale").read_text() == "old: true\n"
+    assert "no feasible point" in cap.err and "best_params.yaml.stale" in cap.err
+    assert json.loads((out / "results.json").read_text())["best"] is None
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files
+
+
+def test_tune_run_limit_is_checked_before_anything_is_allocated(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """600,000 runs (600 x 1000 points x 1 row) are refused at once (exit 2, naming
+    --max-runs); the limit can be raised on purpose."""
+    import time
+
+    a = ",".join(f"{0.001 * i:.3f}" for i in range(600))
+    b = ",".join(str(1 + i % 30) for i in range(1000))
+    t0 = time.perf_counter()
+    assert _tune(["--scenario", "paper", "--grid", f"mpc.switch_penalty={a}",
+                  "--grid", f"mpc.horizon_steps={b}"]) == 2
+    assert time.perf_counter() - t0 < 2.0
+    err = capsys.readouterr().err
+    assert "600000 runs" in err and "--max-runs 10000" in err
+    assert _tune(["--scenario", "paper", "--scenario", "paper", "--grid",
+                  "mpc.switch_penalty=0.1,0.2", "--max-runs", "3"]) == 2
+    assert "4 runs (2 points x 2 rows)" in capsys.readouterr().err
+    with pytest.raises(ParamError, match="exceed --max-runs"):
+        from lettuce_harvester.tools.tune import TuneRow, sweep
+
+        sweep([TuneRow("p", paper(), SimConfig(), "scenario paper")], load_controller_config(),
+              {"mpc.switch_penalty": [0.1, 0.2]}, max_runs=1)
+
+
+def test_tune_unreachable_scheduler_is_a_quick_clear_error(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``--scheduler tcp://127.0.0.1:1``: exit 2 within a few seconds, naming the scheduler."""
+    import time
+
+    pytest.importorskip("dask.distributed")
+    t0 = time.perf_counter()
+    assert _tune(["--scenario", "paper", "--grid", "mpc.switch_penalty=0.1",
+                  "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert time.perf_counter() - t0 < 5.0
+    err = capsys.readouterr().err
+    assert "tcp://127.0.0.1:1" in err and "cannot connect" in err and "Traceback" not in err
+
+
+def test_tune_out_that_is_a_file_exits_2(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    f = _bad_paths(tmp_path)["is_file"]
+    assert _tune(["--scenario", "paper", "--grid", "mpc.switch_penalty=0.1", "--out", str(f)]
+                 ) == 2
+    assert "--out" in capsys.readouterr().err

@@ -75,14 +75,15 @@ def _point(i: int, changes: int, dmax: float | None, complete: bool = True) -> P
 
 def test_pareto_and_best_rule() -> None:
     """Pareto: no other complete point has both fewer-or-equal changes and smaller-or-equal
-    max |d_lc|. Best: fewest changes within the tolerance; else the smallest max |d_lc|."""
+    max |d_lc|. Best: fewest changes among complete points within the tolerance; else none."""
     pts = [_point(0, 10, 0.004), _point(1, 5, 0.008), _point(2, 5, 0.009),
            _point(3, 2, 0.030), _point(4, 1, 0.001, complete=False), _point(5, 3, None)]
     res = SweepResult({"k": list(range(6))}, [], load_controller_config(), pts, 0.010)
     assert res.pareto() == [0, 1, 3]
     assert res.best().index == 1
     res.max_dlc_m = 0.002
-    assert res.best().index == 0  # nothing within 2 mm: the smallest max |d_lc|
+    assert res.best() is None  # nothing within 2 mm: no best (issue 12: no fallback)
+    assert res.to_dict()["reason"] == "no_feasible_point"
 
 
 def test_sweep_deterministic_in_process_and_with_two_workers(

@@ -62,24 +62,48 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     from ..control.config import load_controller_config
-    from .tune import format_table, parse_grid, rows_from_sources, sweep, write_outputs
+    from .outputs import prepare_dir
+    from .tune import (
+        OUTPUT_NAMES,
+        check_run_limit,
+        check_scheduler,
+        format_table,
+        grid_size,
+        parse_grid,
+        rows_from_sources,
+        sweep,
+        write_outputs,
+    )
 
+    n_rows = len(args.bag or []) + len(args.field or []) + len(args.scenario or [])
+    check_run_limit(grid_size(args.grid), max(n_rows, 1), args.max_runs)  # before parsing
     base = load_controller_config(args.params, "mpc", args.set or [])
     grid = parse_grid(args.grid, base)
+    if args.out:
+        prepare_dir(args.out, "--out", OUTPUT_NAMES, args.force)
+    if args.scheduler:
+        check_scheduler(args.scheduler, args.connect_timeout)
     rows = rows_from_sources(base, args.bag or [], args.field or [], args.scenario or [])
     res = sweep(rows, base, grid, workers=args.workers, scheduler=args.scheduler,
                 progress=not args.json, max_dlc_m=args.max_dlc / 1000.0,
-                wall_budget=args.wall_budget)
-    files = write_outputs(res, Path(args.out)) if args.out else []
+                wall_budget=args.wall_budget, max_runs=args.max_runs,
+                connect_timeout_s=args.connect_timeout)
+    files, notes = write_outputs(res, Path(args.out)) if args.out else ([], [])
+    best = res.best()
     if args.json:
         print(json.dumps(res.to_dict()))
     else:
         print(f"rows: {', '.join(r.name for r in res.rows)}; {len(res.points)} points")
         print(format_table(res))
-        best = res.best()
         print("best: " + ("none" if best is None else json.dumps(best.overrides))
               + (f"; wrote {', '.join(str(f) for f in files)}" if files else ""))
-    return 0 if all(p.agg["complete"] for p in res.points) else 1
+    for note in notes:
+        print(f"lettuce-harvester: {note}", file=sys.stderr)
+    if best is None:
+        print(f"lettuce-harvester: tune: {res.infeasible_text()}; best_params.yaml not written",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -117,7 +141,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wall-budget", action="store_true",
                    help="evaluate with the configured mpc.time_budget_s (results then depend "
                    "on CPU load); default: budget lifted, deterministic")
+    p.add_argument("--max-runs", type=int, default=10_000, metavar="N",
+                   help="refuse a sweep of more than N runs (points x rows; default 10000); "
+                   "raise it to run a larger grid on purpose")
+    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for the --scheduler (default 5)")
     p.add_argument("--out", metavar="DIR",
                    help="folder for results.json/.csv, pareto.png, best_params.yaml")
+    p.add_argument("--force", action="store_true",
+                   help="replace results that exist already in --out")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_tune)

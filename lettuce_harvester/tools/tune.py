@@ -22,10 +22,22 @@ are flagged ``slow`` (they would hit it on this machine). ``wall_budget=True``
 (``--wall-budget``) evaluates with the configured budget instead; a point that then hit it is
 flagged ``timing_dependent``. ``best_params.yaml`` always keeps the configured budget.
 
-Best point (documented rule): among complete points that reached every head with
-max |d_lc| <= ``max_dlc_m``, the fewest command changes (ties: smaller max |d_lc|, then grid
-order); when none qualifies, the smallest max |d_lc|. It is written as a ROS 2 params file
-(``best_params.yaml``) for ``ros2 run ... --params-file`` and ``simulate --params``.
+Best point (documented rule): a point is *feasible* when it is complete on every row (each
+run harvested its row: drove to the row's end and passed every head) and its max |d_lc| <=
+``max_dlc_m``; the best is the feasible point with the fewest command changes (ties: smaller
+max |d_lc|, then grid order). There is no fallback: with no feasible point there is no best,
+the CLI exits 1 and says so, and ``best_params.yaml`` is not written (an old one in the output
+folder is moved to ``best_params.yaml.stale``, so no stale file passes for this sweep's
+result). The best is written as a ROS 2 params file (``best_params.yaml``) for
+``ros2 run ... --params-file`` and ``simulate --params``. Every output is written to a
+temporary file and renamed into place. The CLI exits 0 when a feasible point was found (points
+that did not complete are flagged INCOMPLETE in the table and ``complete: false`` in the JSON),
+1 when none was.
+
+Limits: a sweep of more than ``max_runs`` (point, row) runs (``--max-runs``, default
+``DEFAULT_MAX_RUNS``) is refused before anything is allocated (the grid size is counted from
+the value lists); a ``--scheduler`` that does not answer within ``connect_timeout_s`` is an
+error naming it.
 """
 
 from __future__ import annotations
@@ -33,6 +45,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -48,6 +61,16 @@ from ..sim.config import SimConfig
 from ..sim.field import Field, load_field
 
 DEFAULT_MAX_DLC_M = 0.010
+DEFAULT_MAX_RUNS = 10_000
+DEFAULT_CONNECT_TIMEOUT_S = 5.0
+
+
+class TuneLimitError(ParamError):
+    """The sweep is larger than the run limit (``--max-runs``)."""
+
+
+class SchedulerError(ValueError):
+    """The Dask scheduler cannot be reached; the message names it."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +123,22 @@ def _split_values(text: str) -> list[str]:
             cur += ch
     out.append(cur)
     return [v.strip() for v in out if v.strip()]
+
+
+def grid_size(items: Iterable[str]) -> int:
+    """Number of grid points ``--grid`` items describe (the product of their value counts),
+    counted without parsing or validating a value."""
+    return math.prod(len(_split_values(item.partition("=")[2])) for item in items)
+
+
+def check_run_limit(points: int, rows: int, max_runs: int) -> None:
+    """TuneLimitError when ``points`` x ``rows`` runs exceed ``max_runs``."""
+    if max_runs < 1:
+        raise ParamError(f"--max-runs {max_runs} must be >= 1")
+    if points * rows > max_runs:
+        raise TuneLimitError(
+            f"--grid: {points * rows} runs ({points} points x {rows} rows) exceed --max-runs "
+            f"{max_runs}; shrink the grid, or raise --max-runs to run it on purpose")
 
 
 def parse_grid(items: Iterable[str], base: ControllerConfig) -> dict[str, list[Any]]:
@@ -205,18 +244,27 @@ class SweepResult:
                 front.append(p.index)
         return front
 
+    def feasible(self) -> list[PointResult]:
+        """Points complete on every row with max |d_lc| <= ``max_dlc_m`` (module doc)."""
+        return [p for p in self.points if p.agg["complete"] and p.agg["max_abs_d_lc"] is not None
+                and p.agg["max_abs_d_lc"] <= self.max_dlc_m]
+
     def best(self) -> PointResult | None:
-        """The chosen point (rule in the module doc); None when no point has a head reached."""
-        ok = [p for p in self.points if p.agg["complete"] and p.agg["max_abs_d_lc"] is not None]
-        good = [p for p in ok if p.agg["max_abs_d_lc"] <= self.max_dlc_m]
-        if good:
-            return min(good, key=lambda p: (p.agg["command_changes"], p.agg["max_abs_d_lc"],
-                                            p.index))
-        cands = ok or [p for p in self.points if p.agg["worst_reached_abs_d_lc"] is not None]
-        if not cands:
+        """The chosen point (rule in the module doc); None when no point is feasible."""
+        good = self.feasible()
+        if not good:
             return None
-        key = "max_abs_d_lc" if ok else "worst_reached_abs_d_lc"
-        return min(cands, key=lambda p: (p.agg[key], p.agg["command_changes"], p.index))
+        return min(good, key=lambda p: (p.agg["command_changes"], p.agg["max_abs_d_lc"],
+                                        p.index))
+
+    def infeasible_text(self) -> str:
+        """Why no point is feasible (for the CLI's message)."""
+        n = len(self.points)
+        incomplete = sum(not p.agg["complete"] for p in self.points)
+        over = sum(p.agg["complete"] and p.agg["max_abs_d_lc"] is not None
+                   and p.agg["max_abs_d_lc"] > self.max_dlc_m for p in self.points)
+        return (f"no feasible point: of {n} points, {incomplete} did not complete every row "
+                f"and {over} exceed max |d_lc| {1000 * self.max_dlc_m:g} mm")
 
     def best_config(self) -> ControllerConfig | None:
         b = self.best()
@@ -236,21 +284,67 @@ class SweepResult:
                 "points": [{"index": p.index, "overrides": p.overrides, **p.agg,
                             "per_row": [{k: v for k, v in r.items() if k != "solve_time_ms"}
                                         for r in p.rows]} for p in self.points],
-                "pareto": self.pareto(), "best": None if best is None else best.index}
+                "pareto": self.pareto(), "best": None if best is None else best.index,
+                "feasible": [p.index for p in self.feasible()],
+                "complete": best is not None,
+                "reason": "" if best is not None else "no_feasible_point"}
+
+
+def _import_dask() -> tuple[Any, Any]:
+    try:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise ValueError("--scheduler needs the optional extra dask.distributed "
+                         "(pip install 'dask[distributed]')") from None
+    return Client, dask_completed
+
+
+def check_scheduler(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> None:
+    """Fail fast when a ``tcp://host:port`` scheduler does not accept a connection within
+    ``timeout_s`` (SchedulerError naming it); other schemes are left to the Dask client."""
+    import socket
+    from urllib.parse import urlsplit
+
+    _import_dask()
+    if not (math.isfinite(timeout_s) and 0.0 < timeout_s <= 600.0):
+        raise ParamError(f"--connect-timeout {timeout_s}: expected seconds in (0, 600]")
+    if not address.startswith("tcp://"):
+        return
+    try:
+        u = urlsplit(address)
+        host, port = u.hostname, u.port
+    except ValueError:
+        host = port = None
+    if not host or port is None:
+        raise SchedulerError(f"--scheduler {address}: expected tcp://HOST:PORT")
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {address}: cannot connect to the Dask scheduler "
+                             f"({exc.strerror or exc or type(exc).__name__}); is it running?"
+                             ) from None
+
+
+def _client(scheduler: str, timeout_s: float) -> Any:
+    client_cls, _ = _import_dask()
+    try:
+        return client_cls(scheduler, timeout=timeout_s)
+    except (OSError, TimeoutError) as exc:
+        raise SchedulerError(f"--scheduler {scheduler}: no Dask scheduler answered within "
+                             f"{timeout_s:g} s ({exc})") from None
 
 
 def _run_tasks(tasks: list[tuple[int, int, dict[str, Any], TuneRow]], workers: int,
-               scheduler: str | None, show: Callable[[], None] | None
+               scheduler: str | None, show: Callable[[], None] | None,
+               connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S
                ) -> dict[tuple[int, int], dict[str, Any]]:
     results: dict[tuple[int, int], dict[str, Any]] = {}
     if scheduler:
-        try:
-            from dask.distributed import Client
-            from dask.distributed import as_completed as dask_completed
-        except ImportError:
-            raise ValueError("--scheduler needs the optional extra dask.distributed "
-                             "(pip install 'dask[distributed]')") from None
-        with Client(scheduler) as client:
+        _, dask_completed = _import_dask()
+        check_scheduler(scheduler, connect_timeout_s)
+        with _client(scheduler, connect_timeout_s) as client:
             futures = client.map(evaluate_task, tasks, pure=False)
             for fut in dask_completed(futures):
                 i, j, m = fut.result()
@@ -280,11 +374,14 @@ def _run_tasks(tasks: list[tuple[int, int, dict[str, Any], TuneRow]], workers: i
 
 def sweep(rows: Sequence[TuneRow], base: ControllerConfig, grid: dict[str, list[Any]],
           workers: int = 1, scheduler: str | None = None, progress: bool = False,
-          max_dlc_m: float = DEFAULT_MAX_DLC_M, wall_budget: bool = False) -> SweepResult:
+          max_dlc_m: float = DEFAULT_MAX_DLC_M, wall_budget: bool = False,
+          max_runs: int = DEFAULT_MAX_RUNS,
+          connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> SweepResult:
     """Simulate every grid point on every row; deterministic for the same inputs unless
-    ``wall_budget`` (see the module doc)."""
+    ``wall_budget`` (see the module doc). TuneLimitError beyond ``max_runs`` runs."""
     if workers < 1:
         raise ValueError(f"--workers {workers} must be >= 1")
+    check_run_limit(math.prod(len(v) for v in grid.values()), len(rows), max_runs)
     points = grid_points(grid)
     base_flat = base.flat()
     tasks = []
@@ -306,7 +403,7 @@ def sweep(rows: Sequence[TuneRow], base: ControllerConfig, grid: dict[str, list[
             bar.update(1)
 
     try:
-        results = _run_tasks(tasks, workers, scheduler, show)
+        results = _run_tasks(tasks, workers, scheduler, show, connect_timeout_s)
     finally:
         if bar is not None:
             bar.close()
@@ -381,12 +478,20 @@ def plot_pareto(res: SweepResult, path: Path) -> None:
     plt.close(fig)
 
 
-def write_outputs(res: SweepResult, out: Path) -> list[Path]:
-    """results.json, results.csv, pareto.png and best_params.yaml (if any point qualifies)."""
+OUTPUT_NAMES = ("results.json", "results.csv", "pareto.png", "best_params.yaml")
+STALE_SUFFIX = ".stale"
+
+
+def write_outputs(res: SweepResult, out: Path) -> tuple[list[Path], list[str]]:
+    """results.json, results.csv, pareto.png and best_params.yaml (only when a point is
+    feasible) into ``out``, each written atomically. Without a feasible point an existing
+    best_params.yaml is moved to ``best_params.yaml.stale``. Returns (files written, notes)."""
+    from .outputs import atomic_path, write_text
+
     out.mkdir(parents=True, exist_ok=True)
-    files = [out / "results.json", out / "results.csv", out / "pareto.png"]
-    files[0].write_text(json.dumps(res.to_dict(), indent=2))
-    with files[1].open("w", newline="") as fh:
+    notes: list[str] = []
+    files = [write_text(out / "results.json", json.dumps(res.to_dict(), indent=2))]
+    with atomic_path(out / "results.csv") as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         keys = list(res.grid)
         w.writerow(["index", *keys, "max_abs_d_lc_m", "mean_abs_d_lc_m", "command_changes",
@@ -398,9 +503,16 @@ def write_outputs(res: SweepResult, out: Path) -> list[Path]:
                         a["max_abs_d_lc"], a["mean_abs_d_lc"], a["command_changes"], a["heads"],
                         a["heads_reached"], a["deadline_misses"], a["timing_dependent"],
                         a["complete"]])
-    plot_pareto(res, files[2])
+    files.append(out / "results.csv")
+    with atomic_path(out / "pareto.png") as tmp:
+        plot_pareto(res, tmp)
+    files.append(out / "pareto.png")
     cfg = res.best_config()
+    best = out / "best_params.yaml"
     if cfg is not None:
-        (out / "best_params.yaml").write_text(cfg.to_params_yaml())
-        files.append(out / "best_params.yaml")
-    return files
+        files.append(write_text(best, cfg.to_params_yaml()))
+    elif best.exists():
+        stale = best.with_name(best.name + STALE_SUFFIX)
+        best.replace(stale)
+        notes.append(f"no feasible point: moved the old {best} to {stale}")
+    return files, notes

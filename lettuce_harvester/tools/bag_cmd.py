@@ -20,7 +20,12 @@ def record_run(path: Path, result: SimResult, storage: str = "mcap",
     stderr (stdout may carry ``--json``). Returns the RecordSummary."""
     from .bag_record import record_run as _record
 
-    summary = _record(path, result, storage=storage, sim=sim)
+    try:
+        summary = _record(path, result, storage=storage, sim=sim)
+    except KeyboardInterrupt:
+        print(f"lettuce-harvester: interrupted while recording; no bag written at {path}",
+              file=sys.stderr)
+        raise
     total = sum(summary.counts.values())
     print(f"bag: {summary.path} ({storage}, {total} messages on {len(summary.counts)} topics"
           f"{'' if summary.complete else ', run INCOMPLETE'}; {summary.verification.text()})",
@@ -57,7 +62,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(json.dumps(rep.to_dict()))
     else:
         print(format_report(rep))
-    return 0 if rep.complete else 1
+    if not rep.complete:
+        print(f"lettuce-harvester: replay did not complete: {rep.reason}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def cmd_tune(args: argparse.Namespace) -> int:

@@ -113,6 +113,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if show:
         sys.stderr.write("\n")
     m = result.metrics
+    if result.log.reason == "interrupted":  # Ctrl-C: stop now, record nothing of a partial run
+        if args.json:
+            print(json.dumps(m))
+        skipped = [w for w, a in (("bag", args.bag), ("outputs", args.out)) if a]
+        print("lettuce-harvester: interrupted: run did not complete"
+              + (f"; {' and '.join(skipped)} not written" if skipped else ""), file=sys.stderr)
+        return 130
     if args.out:
         _write_outputs(Path(args.out), fld, {args.controller: result})
     if args.bag:

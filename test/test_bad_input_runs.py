@@ -275,3 +275,259 @@ def test_tune_out_that_is_a_file_exits_2(tmp_path: Path,
     assert _tune(["--scenario", "paper", "--grid", "mpc.switch_penalty=0.1", "--out", str(f)]
                  ) == 2
     assert "--out" in capsys.readouterr().err
+
+
+# ------------------------------------------------- items 5-7, 9: recording and replaying bags
+
+
+@pytest.fixture(scope="module")
+def short_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 3-head run recorded by simulate's recorder (deterministic solver budget)."""
+    pytest.importorskip("rosbags")
+    from lettuce_harvester.tools.bag_record import record_run
+
+    cfg = load_controller_config(None, "mpc", ["mpc.time_budget_s=1.0"])
+    res = simulate(_short(), cfg, keep_outputs=True)
+    assert res.log.complete
+    path = tmp_path_factory.mktemp("bags") / "short"
+    record_run(path, res)
+    return path
+
+
+def _with_custom(src: Path, dst: Path, **changes: str | None) -> Path:
+    """A copy of bag ``src`` whose custom_data keys (without the lettuce_harvester. prefix)
+    are set, or removed where the value is None."""
+    import shutil
+
+    import yaml
+
+    shutil.copytree(src, dst)
+    meta = dst / "metadata.yaml"
+    doc = yaml.safe_load(meta.read_text())
+    custom = doc["rosbag2_bagfile_information"]["custom_data"]
+    for k, v in changes.items():
+        if v is None:
+            custom.pop("lettuce_harvester." + k, None)
+        else:
+            custom["lettuce_harvester." + k] = v
+    meta.write_text(yaml.safe_dump(doc))
+    return dst
+
+
+def _rewrite(src: Path, dst: Path, edit: object = None, command_times: object = None) -> Path:
+    """A copy of bag ``src`` written message by message: ``edit(topic, msg)`` may change a
+    message in place; ``command_times(list of log times)`` gives the log times with which
+    track_command messages are stored (in their original order)."""
+    from lettuce_harvester.tools.bag_io import BagWriter, read_topics
+    from lettuce_harvester.tools.bag_record import TYPES
+
+    topics = {t: TYPES[t] for t in ("odom", "lettuce/detections", "track_command",
+                                     "tracks/state", "diagnostics", "sim/lettuce_truth")}
+    bm = read_topics(src, topics)
+    with BagWriter(dst) as w:
+        for k, v in bm.custom.items():
+            w.set_custom(k, v)
+        for t in topics:
+            w.add(t, topics[t])
+        for t in topics:
+            items = bm.messages[t]
+            times = [tn for tn, _ in items]
+            if t == "track_command" and command_times is not None:
+                times = command_times(times)
+            for tn, (_, msg) in zip(times, items, strict=True):
+                if edit is not None:
+                    edit(t, msg)
+                w.write(t, tn, msg)
+    return dst
+
+
+def _replay(argv: list[str]) -> int:
+    return main(["replay", *argv])
+
+
+def test_interrupted_run_records_no_bag_and_stops_at_once(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C during ``simulate --bag``'s run: the run ends, nothing is recorded (the old code
+    went on to regenerate and verify every frame before writing a bag of the partial run),
+    exit 130, stderr says the bag was not written."""
+    pytest.importorskip("rosbags")
+    import time
+
+    import lettuce_harvester.tools.bag_cmd as bag_cmd
+    from lettuce_harvester.sim.ideal_camera import IdealCamera
+
+    real = IdealCamera.observe
+    calls = {"n": 0}
+
+    def observe(self: IdealCamera, t: float, pose: Pose):  # noqa: ANN202
+        calls["n"] += 1
+        if calls["n"] == 200:
+            raise KeyboardInterrupt
+        return real(self, t, pose)
+
+    def no_record(*a: object, **k: object) -> None:
+        raise AssertionError("an interrupted run was recorded")
+
+    monkeypatch.setattr(IdealCamera, "observe", observe)
+    monkeypatch.setattr(bag_cmd, "record_run", no_record)
+    bag = tmp_path / "bag"
+    t0 = time.perf_counter()
+    assert main(["simulate", "--scenario", "paper", "--bag", str(bag), "--json"]) == 130
+    assert time.perf_counter() - t0 < 1.0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["reason"] == "interrupted"
+    assert "bag not written" in cap.err and not bag.exists()
+
+
+def test_interrupt_while_writing_leaves_no_truncated_bag(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C while the bag is written: the partial bag is removed, exit 130; and a bag cut
+    short in a way that still closes the writer (removal disabled here) says complete: false
+    (recording_incomplete), which replay reports as incomplete, never complete."""
+    pytest.importorskip("rosbags")
+    from lettuce_harvester.tools import bag_io, bag_record
+
+    real = bag_io.BagWriter.write
+    calls = {"n": 0}
+
+    def write(self: bag_io.BagWriter, topic: str, t_ns: int, msg: object) -> None:
+        calls["n"] += 1
+        if calls["n"] == 300:
+            raise KeyboardInterrupt
+        real(self, topic, t_ns, msg)
+
+    monkeypatch.setattr(bag_io.BagWriter, "write", write)
+    field_file = _short_file(tmp_path)
+    bag = tmp_path / "bag"
+    assert main(["simulate", "--field", str(field_file), "--bag", str(bag)]) == 130
+    assert "no bag written" in capsys.readouterr().err and not bag.exists()
+
+    calls["n"] = 0
+    monkeypatch.setattr(bag_record.shutil, "rmtree", lambda *a, **k: None)
+    assert main(["simulate", "--field", str(field_file), "--bag", str(bag)]) == 130
+    capsys.readouterr()
+    monkeypatch.setattr(bag_io.BagWriter, "write", real)
+    from lettuce_harvester.tools.bag_io import inspect_bag
+
+    custom = inspect_bag(bag).custom
+    assert custom["lettuce_harvester.complete"] == "false"
+    assert "lettuce_harvester.params" not in custom
+    assert _replay([str(bag), "--json"]) == 2  # no recorded params: no silent default
+    err = capsys.readouterr().err
+    assert "no custom_data lettuce_harvester.params" in err and "--params" in err
+    assert _replay([str(bag), "--params", "config/mpc.yaml", "--mode", "open", "--json"]) == 1
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["complete"] is False
+    assert out["reason"] == "recorded_incomplete:recording_incomplete"
+    assert "replay did not complete" in cap.err
+
+
+def test_replay_of_a_bag_of_ours_without_params_or_completion_word(
+        short_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A bag recorded by simulate that lost its params (and its 'complete' word) is never
+    replayed with default params, nor reported complete."""
+    bag = _with_custom(short_bag, tmp_path / "cut", params=None, complete=None)
+    assert _replay([str(bag), "--json"]) == 2
+    assert str(bag) in capsys.readouterr().err
+    assert _replay([str(bag), "--params", "config/mpc.yaml", "--mode", "open", "--json"]) == 1
+    assert json.loads(capsys.readouterr().out)["complete"] is False
+
+
+def test_replay_refuses_commands_stored_out_of_log_time_order(
+        short_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """track_command messages stored with log times out of order (neighbours swapped; the
+    reader returns them sorted by log time, so the command sequence is scrambled and the old
+    code reported commands differing with identical parameters): refused, counted, exit 2."""
+    def swap(times: list[int]) -> list[int]:
+        t = list(times)
+        for i in range(10, len(t) - 1, 7):
+            t[i], t[i + 1] = t[i + 1], t[i]
+        return t
+
+    bag = _rewrite(short_bag, tmp_path / "ooo", command_times=swap)
+    assert _replay([str(bag), "--mode", "open", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "out of log-time order" in err and "/track_command" in err and str(bag) in err
+    ok = _rewrite(short_bag, tmp_path / "inorder")  # the same rewrite, times untouched
+    assert _replay([str(ok), "--mode", "open", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["open_loop"]["differ"] == 0
+
+
+def test_replay_drops_absurd_and_foreign_frame_odometry(
+        short_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Odometry at y = -1e300 or in frame 'map' is dropped and counted; a bag with no usable
+    odometry is refused (exit 2), naming the reason and the frames."""
+    def far(topic: str, msg: object) -> None:
+        if topic == "odom":
+            msg.pose.pose.position.x = -1e300  # REP-103 x forward = core y
+
+    bag = _rewrite(short_bag, tmp_path / "far", edit=far)
+    assert _replay([str(bag), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "no usable odometry" in err and "odom_absurd" in err
+
+    def in_map(topic: str, msg: object) -> None:
+        if topic == "odom":
+            msg.header.frame_id = "map"
+
+    bag = _rewrite(short_bag, tmp_path / "map", edit=in_map)
+    assert _replay([str(bag), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "'map'" in err and "expected 'odom'" in err and "odom_wrong_frame" in err
+
+    seen = {"n": 0}
+
+    def one_far(topic: str, msg: object) -> None:
+        if topic == "odom":
+            seen["n"] += 1
+            if seen["n"] == 50:
+                msg.pose.pose.position.x = -1e300
+
+    bag = _rewrite(short_bag, tmp_path / "one_far", edit=one_far)
+    assert _replay([str(bag), "--mode", "open", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["read_counts"] == {"odom_absurd": 1}
+    assert any("1 of" in n and "odom_absurd" in n for n in out["notes"])
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("params", "mpc_controller: [", ["lettuce_harvester.params", "not valid YAML"]),
+    ("params", "- 1\n- 2\n", ["lettuce_harvester.params", "expected a mapping"]),
+    ("sim", "sim: {seed: [", ["lettuce_harvester.sim", "not valid YAML"]),
+    ("sim", "sim: 3\n", ["lettuce_harvester.sim", "invalid"]),
+    ("field", "[1, 2]", ["lettuce_harvester.field", "expected a mapping"]),
+    ("metrics", "[1, 2]", ["lettuce_harvester.metrics", "expected an object"]),
+    ("metrics", "{", ["lettuce_harvester.metrics", "not valid JSON"]),
+    ("time_origin_ns", "1" + "0" * 30, ["lettuce_harvester.time_origin_ns", "integer"]),
+    ("time_origin_ns", "-5", ["lettuce_harvester.time_origin_ns", "integer"]),
+])
+def test_replay_of_bad_recorded_metadata_exits_2(
+        key: str, value: str, words: list[str], short_bag: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Bad YAML/JSON or types in the recorder's metadata: one message naming the bag and the
+    record, exit 2, no traceback."""
+    bag = _with_custom(short_bag, tmp_path / "bad", **{key: value})
+    assert _replay([str(bag), "--json"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    for w in [str(bag), *words]:
+        assert w in cap.err
+    assert "Traceback" not in cap.err
+
+
+def test_replay_output_paths(short_bag: Path, tmp_path: Path,
+                             capsys: pytest.CaptureFixture[str]) -> None:
+    """--save-field onto an existing file is refused unless --force; --out that is a file
+    exits 2 before the replay."""
+    f = tmp_path / "row.yaml"
+    f.write_text("keep: me\n")
+    assert _replay([str(short_bag), "--mode", "open", "--save-field", str(f)]) == 2
+    assert str(f) in capsys.readouterr().err and f.read_text() == "keep: me\n"
+    assert _replay([str(short_bag), "--mode", "open", "--save-field", str(f), "--force"]) == 0
+    assert "lettuce" in f.read_text()
+    capsys.readouterr()
+    assert _replay([str(short_bag), "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err

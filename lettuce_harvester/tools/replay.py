@@ -61,6 +61,9 @@ from .bag_io import BagError, read_topics, stamp_to_ns
 from .bag_record import CUSTOM, T_COMMAND, T_DETECTIONS, T_DIAG, T_ODOM, T_STATE, T_TRUTH, TYPES
 
 EPS_S = 1e-6  # s: stamps closer than this count as the same instant
+ODOM_LIMIT_M = 1.0e4  # m: odometry further than this from the odom origin is refused as absurd
+ODOM_FRAME = "odom"
+INT64_MAX = 2**63 - 1
 
 
 # ------------------------------------------------------------------------------ the bag
@@ -84,12 +87,23 @@ class BagRun:
     truth_heads: np.ndarray | None = None  # (n, 2) from sim/lettuce_truth
     truth_weeds: np.ndarray | None = None
     custom: dict[str, str] = field(default_factory=dict)
+    # messages dropped while reading, per reason (odom_wrong_frame, odom_absurd, ...)
+    read_counts: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what reading changed (sorted, dropped)
+
+    @property
+    def recorded_by_simulate(self) -> bool:
+        """The bag carries this package's recorder metadata (``simulate --bag``)."""
+        return any(k.startswith(CUSTOM) for k in self.custom)
 
     @property
     def recorded_complete(self) -> bool | None:
-        """The recorder's word on the run (None: not recorded by this package)."""
+        """The recorder's word on the run (None: not recorded by this package). A bag of ours
+        without the word (cut short) is incomplete."""
         v = self.custom.get(CUSTOM + "complete")
-        return None if v is None else v == "true"
+        if v is None:
+            return False if self.recorded_by_simulate else None
+        return v == "true"
 
     @property
     def duration_s(self) -> float:
@@ -114,9 +128,22 @@ class BagRun:
         the largest window p99 and max; no median)."""
         text = self.custom.get(CUSTOM + "metrics")
         if text:
-            st = json.loads(text).get("solve_time_ms")
+            what = f"{self.path}: custom_data {CUSTOM}metrics"
+            try:
+                doc = json.loads(text)
+            except (ValueError, RecursionError) as exc:
+                raise BagError(f"{what} is not valid JSON ({_short(exc)})") from None
+            if not isinstance(doc, dict):
+                raise BagError(f"{what} is a JSON {type(doc).__name__}; expected an object "
+                               "(the run's metrics)")
+            st = doc.get("solve_time_ms")
             if isinstance(st, dict):
-                return {k: st.get(k) for k in ("mean", "p50", "p99", "max")}
+                out = {k: st.get(k) for k in ("mean", "p50", "p99", "max")}
+                if not all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                         and math.isfinite(v)) for v in out.values()):
+                    raise BagError(f"{what}: solve_time_ms holds a value that is not a finite "
+                                   "number (ms)")
+                return out
         w = [x for x in self.solve_windows if x.get("solve_max_ms", 0.0) > 0.0]
         if not w:
             return {"mean": None, "p50": None, "p99": None, "max": None}
@@ -149,8 +176,85 @@ def _convert(path: Path, topic: str, i: int, fn: Any, *args: Any) -> Any:
         raise BagError(f"{path}: message {i + 1} on {topic} is unusable ({exc})") from None
 
 
+def _short(exc: BaseException, limit: int = 200) -> str:
+    text = str(exc).replace("\n", " ")
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _time_origin(path: Path, custom: dict[str, str], first_odom_ns: int) -> int:
+    """The recorder's time origin (ns): a decimal integer in [0, 2^63); else the first
+    odometry stamp."""
+    key = CUSTOM + "time_origin_ns"
+    if key not in custom:
+        return first_odom_ns
+    text = custom[key].strip()
+    if not text.isdigit() or len(text) > 19 or int(text) > INT64_MAX:
+        shown = text if len(text) <= 40 else text[:40] + "..."
+        raise BagError(f"{path}: custom_data {key} = {shown!r}; expected integer nanoseconds "
+                       f"in [0, {INT64_MAX}]")
+    return int(text)
+
+
+def _frame_ok(frame: str, expected: str) -> bool:
+    f = frame.strip("/")
+    return f == expected or f.endswith("/" + expected)
+
+
+def storage_order_inversions(path: Path, topics: list[str]) -> dict[str, int] | None:
+    """Per absolute topic, how many messages have a log time earlier than the message stored
+    before them *in storage order* (a recorder writes each topic in receive order, so any
+    inversion means edited, merged or corrupt timing). The readers return messages sorted by
+    log time, which hides it; this scans the storage files. None when they cannot be scanned
+    (the normal read has already validated the bag)."""
+    files = [path] if path.is_file() else sorted(
+        [*path.glob("*.mcap"), *path.glob("*.db3")])
+    last: dict[str, int] = {}
+    out = {t: 0 for t in topics}
+
+    def see(topic: str, t_ns: int) -> None:
+        if topic in last and t_ns < last[topic]:
+            out[topic] += 1
+        last[topic] = t_ns
+
+    try:
+        for f in files:
+            if f.suffix == ".mcap":
+                from rosbags.rosbag2.storage_mcap import McapReader
+
+                reader = McapReader(f)
+                reader.open()
+                try:
+                    conns = [c for c in reader.connections if c.topic in out]
+                    for conn, t_ns, _ in reader.messages_scan(conns):
+                        see(conn.topic, int(t_ns))
+                finally:
+                    reader.close()
+            else:
+                import sqlite3
+
+                con = sqlite3.connect(f"file:{f}?mode=ro&immutable=1", uri=True)
+                try:
+                    marks = ",".join("?" * len(topics))
+                    rows = con.execute(
+                        "SELECT t.name, m.timestamp FROM messages m JOIN topics t ON "
+                        f"m.topic_id = t.id WHERE t.name IN ({marks}) ORDER BY m.id", topics)
+                    for name, t_ns in rows:
+                        see(str(name), int(t_ns))
+                finally:
+                    con.close()
+    except Exception:  # a diagnostic scan only; the bag itself was read successfully
+        return None
+    return out
+
+
 def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
-    """Read detections + odometry (+ commands) from a bag; BagError on anything unusable."""
+    """Read detections + odometry (+ commands) from a bag; BagError on anything unusable.
+
+    Odometry messages in another frame than ``odom``, with a non-finite or absurd pose (beyond
+    ``ODOM_LIMIT_M``) or an unusable orientation are dropped and counted
+    (``BagRun.read_counts``, with a note); a bag without usable odometry is refused.
+    Headerless topics (``track_command``, ``tracks/state``) whose messages are stored out of
+    log-time order are refused, with the count (:func:`storage_order_inversions`)."""
     needed = {T_DETECTIONS: TYPES[T_DETECTIONS], T_ODOM: TYPES[T_ODOM]}
     optional = {T_STATE: TYPES[T_STATE], T_DIAG: TYPES[T_DIAG], T_TRUTH: TYPES[T_TRUTH]}
     (needed if need_commands else optional)[T_COMMAND] = TYPES[T_COMMAND]
@@ -158,9 +262,9 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
     msgs = bm.messages
     p = Path(path)
     odom = msgs[T_ODOM]
+    t_odom = bm.resolved.get(T_ODOM, T_ODOM)
     if not odom:
-        raise BagError(f"{p}: topic {bm.resolved[T_ODOM]} holds no messages; a replay needs "
-                       "odometry")
+        raise BagError(f"{p}: topic {t_odom} holds no messages; a replay needs odometry")
     if not msgs[T_DETECTIONS]:
         raise BagError(f"{p}: topic {bm.resolved[T_DETECTIONS]} holds no messages; a replay "
                        "needs camera detections")
@@ -169,28 +273,64 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
     frames = {m.header.frame_id.strip("/") for _, m in msgs[T_DETECTIONS]}
     if not all(f == "base_link" or f.endswith("/base_link") for f in frames):
         raise BagError(f"{p}: detections are in frame(s) {sorted(frames)}; expected base_link")
-    custom = bm.custom
-    odom_ns = np.array([stamp_to_ns(m.header.stamp) for _, m in odom], dtype=np.int64)
+    custom = dict(bm.custom)
+    dropped: dict[str, int] = {}
+    notes: list[str] = []
+    kept: list[tuple[int, int, tuple[float, float, float]]] = []  # (log ns, stamp ns, pose)
+    other_frames: set[str] = set()
+    for t_log, m in odom:
+        frame = str(m.header.frame_id)
+        if not _frame_ok(frame, ODOM_FRAME):
+            other_frames.add(frame)
+            dropped["odom_wrong_frame"] = dropped.get("odom_wrong_frame", 0) + 1
+            continue
+        try:
+            _, pose = cv.odometry_to_pose(m, None)
+        except cv.ConversionError as exc:
+            key = f"odom_{exc.reason}"
+            dropped[key] = dropped.get(key, 0) + 1
+            continue
+        if not (abs(pose.x) <= ODOM_LIMIT_M and abs(pose.y) <= ODOM_LIMIT_M):
+            dropped["odom_absurd"] = dropped.get("odom_absurd", 0) + 1
+            continue
+        kept.append((int(t_log), stamp_to_ns(m.header.stamp), tuple(pose)))
+    if dropped:
+        parts = ", ".join(f"{n} {k}" for k, n in sorted(dropped.items()))
+        where = f" (frames {sorted(other_frames)}, expected {ODOM_FRAME!r})" \
+            if other_frames else ""
+        if not kept:
+            raise BagError(f"{p}: topic {t_odom} holds no usable odometry: all {len(odom)} "
+                           f"messages refused ({parts}){where}; a replay needs odometry in "
+                           f"frame {ODOM_FRAME!r} with |x|, |y| <= {ODOM_LIMIT_M:g} m")
+        notes.append(f"{sum(dropped.values())} of {len(odom)} odometry messages dropped "
+                     f"({parts}){where}")
+    odom_ns = np.array([s_ns for _, s_ns, _ in kept], dtype=np.int64)
     # Int8 topics have no header: put their log (receive) times on the header-stamp clock with
     # the median log-minus-stamp offset of odometry (0 for simulator bags; with a graph on
     # /clock recorded without --use-sim-time it is the wall-minus-sim offset).
-    offset = int(np.median(np.array([t for t, _ in odom], dtype=np.int64) - odom_ns))
-    if CUSTOM + "time_origin_ns" in custom:
-        origin = int(custom[CUSTOM + "time_origin_ns"])
-    else:
-        origin = int(odom_ns[0])
+    offset = int(np.median(np.array([t for t, _, _ in kept], dtype=np.int64) - odom_ns))
+    origin = _time_origin(p, custom, int(odom_ns[0]))
 
     def rel(ns: Any) -> np.ndarray:
         return (np.asarray(ns, dtype=np.int64) - origin) / 1e9
 
-    t_odom = bm.resolved[T_ODOM]
-    pose = np.array([_convert(p, t_odom, i, cv.odometry_to_pose, m, None)[1]
-                     for i, (_, m) in enumerate(odom)], dtype=float).reshape(-1, 3)
+    pose = np.array([q for _, _, q in kept], dtype=float).reshape(-1, 3)
     dets = [cv.rep103_to_vehicle(_ros_xy(q.position for q in m.poses))
             for _, m in msgs[T_DETECTIONS]]
     run = BagRun(p, origin, rel(odom_ns), pose,
                  rel([stamp_to_ns(m.header.stamp) for _, m in msgs[T_DETECTIONS]]), dets,
-                 custom=dict(custom))
+                 custom=custom, read_counts=dict(dropped), notes=notes)
+    headerless = [bm.resolved[t] for t in (T_COMMAND, T_STATE) if msgs.get(t)]
+    inv = storage_order_inversions(p, headerless) if headerless else None
+    for topic, n in (inv or {}).items():
+        if n:
+            rel_name = next(k for k, v in bm.resolved.items() if v == topic)
+            run.read_counts[f"{rel_name}_out_of_order"] = n
+            raise BagError(
+                f"{p}: {n} of {len(msgs[rel_name])} messages on {topic} are stored out of "
+                "log-time order (logged earlier than the message stored before them); this "
+                "topic has no header stamp, so its timing cannot be trusted: refusing to "
+                "replay (re-record, or fix the log times)")
     if msgs.get(T_COMMAND):
         t_cmd = bm.resolved[T_COMMAND]
         run.cmd_t = rel([t - offset for t, _ in msgs[T_COMMAND]])
@@ -224,24 +364,52 @@ def load_bag_run(path: str | Path, need_commands: bool = True) -> BagRun:
 # ------------------------------------------------------------------------------ parameters
 
 
-def recorded_config(run: BagRun) -> ControllerConfig | None:
-    """The controller configuration the simulator stored in the bag (None if absent)."""
-    text = run.custom.get(CUSTOM + "params")
+_PARSE_ERRORS = (yaml.YAMLError, RecursionError, OverflowError, TypeError, AttributeError,
+                 ValueError)
+
+
+def _recorded_yaml(run: BagRun, key: str, what: str) -> Any:
+    """The YAML document in custom_data ``lettuce_harvester.<key>`` (None if absent); a
+    BagError naming the bag and the record when it is not a YAML mapping."""
+    text = run.custom.get(CUSTOM + key)
     if not text:
         return None
-    doc = yaml.safe_load(text)
+    name = f"{run.path}: custom_data {CUSTOM}{key} ({what})"
+    try:
+        doc = yaml.safe_load(text)
+    except _PARSE_ERRORS as exc:
+        raise BagError(f"{name} is not valid YAML ({type(exc).__name__}: {_short(exc)})") \
+            from None
+    if not isinstance(doc, dict):
+        raise BagError(f"{name} is a YAML {type(doc).__name__}; expected a mapping")
+    return doc
+
+
+def recorded_config(run: BagRun) -> ControllerConfig | None:
+    """The controller configuration the simulator stored in the bag (None if absent)."""
+    doc = _recorded_yaml(run, "params", "recorded controller params")
+    if doc is None:
+        return None
     try:
         flat = flatten(doc[NODE_NAME]["ros__parameters"])
-    except (KeyError, TypeError):
+    except (KeyError, TypeError, AttributeError, RecursionError):
         raise BagError(f"{run.path}: custom_data {CUSTOM}params is not an {NODE_NAME} "
                        "params file") from None
-    return config_from_flat(flat, f"{run.path} (recorded params)")
+    try:
+        return config_from_flat(flat, f"{run.path} (recorded params)")
+    except ParamError:
+        raise
+    except _PARSE_ERRORS as exc:
+        raise BagError(f"{run.path}: custom_data {CUSTOM}params holds unusable values "
+                       f"({type(exc).__name__}: {_short(exc)})") from None
 
 
 def replay_config(run: BagRun, params_file: str | Path | None = None,
                   overrides: list[str] | None = None) -> tuple[ControllerConfig, str]:
     """The parameters to replay with, and where they came from: ``params_file`` if given,
-    else the recorded ones, else the package default; then ``key=value`` overrides."""
+    else the recorded ones, else the package default -- but never the default for a bag
+    recorded by ``simulate`` (its params are part of the recording: a bag without them was
+    cut short, BagError); then ``key=value`` overrides."""
     over = parse_overrides(overrides or [])
     if params_file is not None:
         return load_controller_config(params_file, "mpc", overrides or []), str(params_file)
@@ -249,26 +417,39 @@ def replay_config(run: BagRun, params_file: str | Path | None = None,
     if rec is not None:
         src = "recorded params" + (" + --set" if over else "")
         return rec.replace(over, src) if over else rec, src
+    if run.recorded_by_simulate:
+        raise BagError(f"{run.path}: recorded by lettuce-harvester simulate but has no "
+                       f"custom_data {CUSTOM}params (recording cut short?); refusing to "
+                       "replay with default parameters: pass --params FILE to choose them")
     return load_controller_config(None, "mpc", overrides or []), "config/mpc.yaml (default)"
 
 
 def recorded_sim(run: BagRun) -> tuple[SimConfig, Conditions | None]:
     """Simulator settings and field conditions stored by the recorder (defaults if absent)."""
     sim = SimConfig()
-    text = run.custom.get(CUSTOM + "sim")
-    if text:
-        doc = yaml.safe_load(text) or {}
-        flat = flatten(doc)
+    doc = _recorded_yaml(run, "sim", "recorded simulator settings")
+    if doc is not None:
+        if not (set(doc) <= {"sim", "vehicle"}
+                and all(isinstance(v, dict) for v in doc.values())):
+            raise BagError(f"{run.path}: custom_data {CUSTOM}sim (recorded simulator settings) "
+                           "is invalid: expected the mappings 'sim' and 'vehicle', got "
+                           + ", ".join(f"{k!s:.40}: {type(v).__name__}"
+                                       for k, v in list(doc.items())[:5]))
         try:
+            flat = flatten(doc)
             sim = SimConfig(sim=build(SimParams, flat, "sim", "recorded sim"),
                             vehicle=build(type(sim.vehicle), flat, "vehicle", "recorded sim"))
-        except ParamError as exc:
-            raise BagError(f"{run.path}: recorded simulator settings are invalid: {exc}") \
-                from None
+        except _PARSE_ERRORS as exc:
+            raise BagError(f"{run.path}: custom_data {CUSTOM}sim (recorded simulator "
+                           f"settings) is invalid: {_short(exc)}") from None
     cond = None
-    ftext = run.custom.get(CUSTOM + "field")
-    if ftext:
-        cond = field_from_dict(yaml.safe_load(ftext), f"{run.path} (recorded field)").conditions
+    fdoc = _recorded_yaml(run, "field", "recorded field")
+    if fdoc is not None:
+        try:
+            cond = field_from_dict(fdoc, f"{run.path} (recorded field)").conditions
+        except _PARSE_ERRORS as exc:
+            raise BagError(f"{run.path}: custom_data {CUSTOM}field (recorded field) is "
+                           f"invalid: {_short(exc)}") from None
     return sim, cond
 
 
@@ -509,10 +690,11 @@ def replay_closed_loop(run: BagRun, cfg: ControllerConfig,
     res = simulate(recon.field, cfg, sim)
     complete = bool(res.log.complete) and run.recorded_complete is not False
     if run.recorded_complete is False:
-        notes.append("the recorded run is marked incomplete "
-                     f"({run.custom.get(CUSTOM + 'end_reason', '?')})")
+        why = run.custom.get(CUSTOM + "reason") or run.custom.get(CUSTOM + "end_reason", "?")
+        notes.append(f"the recorded run is marked incomplete ({why})")
     if not res.log.complete:
-        notes.append(f"the re-simulation did not complete ({res.log.end_reason})")
+        notes.append(f"the re-simulation did not complete ({res.log.reason}; end "
+                     f"{res.log.end_reason})")
     tips = np.asarray(res.log.tip, dtype=float).reshape(-1, 2)
     return ClosedLoopResult(recon, rec, res.metrics, rec_tips, tips, complete, notes)
 
@@ -531,6 +713,8 @@ class ReplayReport:
     closed_loop: ClosedLoopResult | None = None
     recorded_solve_ms: dict[str, float | None] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    read_counts: dict[str, int] = field(default_factory=dict)  # BagRun.read_counts
+    recorded_reason: str | None = None  # the recording's reason when marked incomplete
 
     @property
     def complete(self) -> bool:
@@ -542,7 +726,25 @@ class ReplayReport:
                 "open_loop": None if self.open_loop is None else
                 self.open_loop.summary(self.recorded_solve_ms),
                 "closed_loop": None if self.closed_loop is None else self.closed_loop.summary(),
-                "complete": self.complete, "notes": self.notes}
+                "complete": self.complete, "reason": self.reason,
+                "read_counts": self.read_counts, "notes": self.notes}
+
+    @property
+    def reason(self) -> str:
+        """Why the replay is not complete ("" when it is): the recording is marked incomplete
+        (``recorded_incomplete:<its reason>``), the re-simulation did not harvest the
+        reconstructed row (``resim:<reason>``), or the open loop does not cover the
+        recording (``open_loop_partial``)."""
+        if self.complete:
+            return ""
+        if self.recorded_reason is not None:
+            return f"recorded_incomplete:{self.recorded_reason}"
+        cl = self.closed_loop
+        if cl is not None and not cl.complete:
+            return f"resim:{cl.resim.get('reason') or cl.resim.get('end_reason', '?')}"
+        if self.open_loop is not None and not self.open_loop.complete:
+            return "open_loop_partial"
+        return "nothing_replayed"
 
 
 def replay(bag: str | Path, params_file: str | Path | None = None,
@@ -552,9 +754,13 @@ def replay(bag: str | Path, params_file: str | Path | None = None,
         raise ValueError(f"mode {mode!r} must be open, closed or both")
     run = load_bag_run(bag, need_commands=mode in ("open", "both"))
     cfg, src = replay_config(run, params_file, overrides)
-    rep = ReplayReport(Path(bag), src, cfg, recorded_solve_ms=run.recorded_solve_ms())
+    rep = ReplayReport(Path(bag), src, cfg, recorded_solve_ms=run.recorded_solve_ms(),
+                       notes=list(run.notes), read_counts=dict(run.read_counts))
     if run.recorded_complete is False:
-        rep.notes.append("the recorded run is marked incomplete: results cover a partial run")
+        rep.recorded_reason = (run.custom.get(CUSTOM + "reason")
+                               or run.custom.get(CUSTOM + "end_reason") or "unknown")
+        rep.notes.append("the recorded run is marked incomplete "
+                         f"({rep.recorded_reason}): results cover a partial run")
     if mode in ("open", "both"):
         rep.open_loop = replay_open_loop(run, cfg)
     if mode in ("closed", "both"):

@@ -531,3 +531,82 @@ def test_replay_output_paths(short_bag: Path, tmp_path: Path,
     capsys.readouterr()
     assert _replay([str(short_bag), "--out", str(f)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------- item 10: MpcCore inputs
+
+
+def _mpc(**over: object):  # noqa: ANN202 - MpcCore
+    from lettuce_harvester.nodes import mpc_core
+    from lettuce_harvester.nodes.node_params import ParamTable
+
+    return mpc_core.MpcCore(ParamTable(mpc_core.mpc_groups(), mpc_core.mpc_config_from_flat,
+                                       over).config)
+
+
+def test_mpc_core_refuses_nonfinite_stamps_and_times_without_raising() -> None:
+    """NaN / inf stamps and clocks are refused and counted per reason; step(inf) is STOP with
+    status invalid_time; nothing raises and control resumes with good inputs."""
+    from lettuce_harvester.control.commands import TrackCommand
+
+    core = _mpc()
+    nan, inf = float("nan"), float("inf")
+    p = Pose(0.3, -1.35, 0.0)
+    assert not core.on_odom(nan, p, 1.0, 1.0)
+    assert not core.on_odom(1.0, p, nan, 1.0)
+    assert not core.on_odom(1.0, p, 1.0, inf)
+    assert not core.on_odom(1.0, Pose(0.3, nan, 0.0), 1.0, 1.0)
+    assert not core.on_detections(inf, np.zeros((0, 2)), 1.0, 1.0)
+    assert not core.on_detections(1.0, np.zeros((0, 2)), -inf, 1.0)
+    for now, mono in ((inf, 1.0), (nan, 1.0), (1.0, nan)):
+        s = core.step(now, mono)
+        assert s.command is TrackCommand.STOP and s.status == "invalid_time"
+    assert core.rejected == {"odom_nonfinite_stamp": 1, "odom_nonfinite_time": 2,
+                             "odom_nonfinite_pose": 1, "detections_nonfinite_stamp": 1,
+                             "detections_nonfinite_time": 1, "step_nonfinite_time": 3}
+    core.on_clock_jump(nan, 1.0)  # counted, treated as a jump, no raise
+    assert core.rejected["clock_jump_nonfinite_time"] == 1
+    statuses = []
+    for k in range(5):
+        t = 2.0 + 0.04 * k
+        assert core.on_odom(t, p, t, t)
+        assert core.on_detections(t, np.array([[0.0, 1.1]]), t, t)
+        statuses.append(core.step(t, t).status)
+    assert statuses[-1] in ("tracking", "blind")
+    core.step(1e308, 3.0)  # a huge finite time: a clock jump, no OverflowError
+    assert core.diagnostics("mpc_controller").values["rejected_inputs"] == "10"
+
+
+def test_mpc_core_refuses_a_frame_older_than_the_odometry_buffer() -> None:
+    """Odometry at 100 Hz fills the 400-pose buffer (4 s); a frame stamped 1 s before its
+    oldest pose was placed with the current pose (27 cm off at 0.06 m/s over 4.5 s): now it
+    is refused and counted. A frame just before the buffer (within the odometry timeout) still
+    gets the oldest pose."""
+    core = _mpc()
+    head = np.array([[0.0, 1.1]])
+    for k in range(500):
+        t = 0.01 * k
+        assert core.on_odom(t, Pose(0.3, 0.06 * t, 0.0), t, t)
+    oldest = core._odom[0][0]
+    now = 0.01 * 499
+    assert not core.on_detections(oldest - 1.0, head, now, now)
+    assert core.rejected == {"detections_older_than_odometry": 1}
+    assert core.on_detections(oldest - 0.1, head, now, now)
+    assert core._frame is not None and core._frame.pose == core._odom[0][1]
+
+
+def test_mpc_core_places_an_early_frame_when_odometry_arrives_or_refuses_it() -> None:
+    """A frame received before any odometry is placed at the step with the odometry around
+    its stamp; when all odometry is newer than it by more than the timeout, it is refused
+    and counted instead of being placed with the current pose."""
+    head = np.array([[0.0, 1.1]])
+    for first_odom, used in ((0.1, True), (1.0, False)):
+        core = _mpc()
+        rx = first_odom - 0.01  # received (late) just before the first odometry
+        assert core.on_detections(0.0, head, rx, rx)
+        for k in range(3):
+            t = first_odom + 0.04 * k
+            core.on_odom(t, Pose(0.3, 0.06 * t, 0.0), t, t)
+        core.step(first_odom + 0.08, first_odom + 0.08)
+        assert (core.controller.stats.detections > 0) is used
+        assert core.rejected == ({} if used else {"detections_older_than_odometry": 1})

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -25,6 +26,13 @@ from .clock_watch import ClockWatch
 from .node_params import (
     MpcNodeParams,
 )
+
+
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(v)
+    except TypeError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -92,6 +100,14 @@ class MpcCore:
     STOP is never a held turn: every stale case sends STOP each period until the inputs are
     fresh again, then control resumes. Inputs stamped in the future (beyond
     ``node.max_future_s``) or out of order are refused and counted.
+
+    Nothing raises on bad numbers: an input whose stamp, ROS time or monotonic time is not
+    finite (or odometry whose pose is not) is refused and counted (``*_nonfinite_stamp``,
+    ``*_nonfinite_time``, ``odom_nonfinite_pose``); a step at a non-finite time is STOP,
+    status ``invalid_time`` (counted as ``step_nonfinite_time``), and changes no state. A frame
+    stamped before the oldest buffered odometry by more than ``node.odom_timeout_s`` has no
+    pose to be placed with: it is refused and counted (``detections_older_than_odometry``),
+    never placed with the current pose.
     """
 
     def __init__(self, config: MpcNodeConfig) -> None:
@@ -136,9 +152,12 @@ class MpcCore:
     def on_clock_jump(self, now_s: float, mono_s: float) -> None:
         """ROS time jumped (rclpy's jump callback, or detected here): STOP until odometry and
         detections stamped at or after ``now_s`` (the new timeline) arrive."""
-        self.clock.rebase(now_s, mono_s)
         self.counters["clock_jumps"] += 1
-        self.jump_at_s = now_s
+        if _finite(now_s) and _finite(mono_s):
+            self.clock.rebase(now_s, mono_s)
+            self.jump_at_s = now_s
+        else:  # a jump to an unusable time: still a jump (forget, STOP), but no new timeline
+            self.reject("clock_jump_nonfinite_time")
         self._after_jump = True
         self._forget()
 
@@ -154,9 +173,24 @@ class MpcCore:
         """Count a refused input (conversion errors included)."""
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
+    def _finite_input(self, what: str, stamp_s: float, now_s: float, mono_s: float) -> bool:
+        """False (counted) when an input's clocks or stamp are not finite numbers."""
+        if not (_finite(now_s) and _finite(mono_s)):
+            self.reject(f"{what}_nonfinite_time")
+            return False
+        if not _finite(stamp_s):
+            self.reject(f"{what}_nonfinite_stamp")
+            return False
+        return True
+
     def on_odom(self, stamp_s: float, pose: Pose, now_s: float, mono_s: float) -> bool:
         """An odometry pose (core field frame) received at ``now_s`` / ``mono_s``; False if
         refused."""
+        if not self._finite_input("odom", stamp_s, now_s, mono_s):
+            return False
+        if not all(_finite(v) for v in pose):
+            self.reject("odom_nonfinite_pose")
+            return False
         self._watch_clock(now_s, mono_s)
         if stamp_s > now_s + self.config.node.max_future_s:
             self.reject("odom_future_stamp")
@@ -175,6 +209,8 @@ class MpcCore:
                       mono_s: float) -> bool:
         """One frame's head centres (core vehicle frame) received at ``now_s`` / ``mono_s``;
         False if refused."""
+        if not self._finite_input("detections", stamp_s, now_s, mono_s):
+            return False
         self._watch_clock(now_s, mono_s)
         if stamp_s > now_s + self.config.node.max_future_s:
             self.reject("detections_future_stamp")
@@ -185,14 +221,22 @@ class MpcCore:
         if self._last_frame_stamp is not None and stamp_s < self._last_frame_stamp:
             self.reject("detections_out_of_order")
             return False
+        at = self.pose_at(stamp_s)
+        if at is None and self._older_than_odometry(stamp_s):
+            self.reject("detections_older_than_odometry")
+            return False
         if self._frame is not None:
             self.counters["superseded_frames"] += 1
         self.counters["frames"] += 1
-        self._frame = Detections(stamp_s, np.asarray(points, dtype=float).reshape(-1, 2),
-                                 self.pose_at(stamp_s))
+        self._frame = Detections(stamp_s, np.asarray(points, dtype=float).reshape(-1, 2), at)
         self._last_frame_stamp = stamp_s
         self._last_frame_rx_mono = mono_s
         return True
+
+    def _older_than_odometry(self, stamp_s: float) -> bool:
+        """Stamped before the oldest buffered odometry by more than the odometry timeout."""
+        return bool(self._odom) and \
+            self._odom[0][0] - stamp_s > self.config.node.odom_timeout_s
 
     def pose_at(self, t_s: float) -> Pose | None:
         """Odometry pose at ``t_s`` (linear interpolation; the nearest end within the odometry
@@ -237,11 +281,15 @@ class MpcCore:
         """Decide the command for the period starting at ROS time ``now_s`` (``mono_s`` on the
         monotonic clock)."""
         wall0 = time.perf_counter()
+        if not (_finite(now_s) and _finite(mono_s)):
+            self.reject("step_nonfinite_time")  # no state changes: the clocks are unusable
+            self.last = MpcStep(now_s, TrackCommand.STOP, "invalid_time", None)
+            return self.last
         self._watch_clock(now_s, mono_s)
         period = self.config.controller.mpc.control_period_s
-        if self._last_step_s is not None and now_s - self._last_step_s > 1.5 * period:
-            self.counters["missed_periods"] += round((now_s - self._last_step_s)
-                                                         / period) - 1
+        gap = None if self._last_step_s is None else (now_s - self._last_step_s) / period
+        if gap is not None and math.isfinite(gap) and gap > 1.5:
+            self.counters["missed_periods"] += round(gap) - 1
         self._last_step_s = now_s
         node = self.config.node
         if self._after_jump and self._odom and self._last_frame_rx_mono is not None:
@@ -261,6 +309,14 @@ class MpcCore:
             out = MpcStep(now_s, TrackCommand.STOP, "stale_detections", None)
         else:
             frame, self._frame = self._frame, None
+            if frame is not None and frame.pose is None and self._odom:
+                # received before the odometry around its stamp: place it now, or refuse it
+                at = self.pose_at(frame.stamp_s)
+                if at is not None:
+                    frame = Detections(frame.stamp_s, frame.points, at)
+                elif self._older_than_odometry(frame.stamp_s):
+                    self.reject("detections_older_than_odometry")
+                    frame = None
             ctl = self.controller.step(now_s, self._current_pose(now_s), frame)
             ref = pred = None
             dt = 0.0

@@ -9,12 +9,12 @@ from typing import Any
 
 from ..control.config import ControllerConfig, make_controller
 from ..control.controller import RowController
-from ..tools.metrics import run_metrics
 from .actuators import Actuators, DirectActuators
 from .closed_loop import RunLog, run_closed_loop, tips_array
 from .config import SimConfig
 from .field import Field
 from .ideal_camera import Camera, IdealCamera
+from .metrics import run_metrics
 
 
 @dataclass
@@ -82,7 +82,7 @@ def simulate(fld: Field, cfg: ControllerConfig, sim: SimConfig | None = None,
                           log.steps, log.steps * dt, log.wall_time_s)
     metrics.update({"field": fld.name, "controller": cfg.mpc.policy if cfg.mpc.policy != "mpc"
                     else f"mpc/{cfg.mpc.solver}", "end_reason": log.end_reason,
-                    "complete": log.complete,
+                    "complete": log.complete, "reason": log.reason,
                     "deadline_misses": controller.stats.deadline_misses,
                     "rejected_outliers": controller.gate.rejected,
                     "nonfinite_detections": controller.stats.nonfinite_detections})

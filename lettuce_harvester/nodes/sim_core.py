@@ -22,8 +22,8 @@ from ..sim.actuators import DirectActuators, drain_segments
 from ..sim.config import GROUPS as SIM_GROUPS
 from ..sim.config import SimParams
 from ..sim.field import Field
+from ..sim.metrics import run_metrics
 from ..sim.plant import Plant, SlipProcess
-from ..tools.metrics import run_metrics
 from . import diagnostics as diag
 from .node_params import (
     SimNodeParams,
@@ -214,7 +214,7 @@ class SimCore:
         return n
 
     def metrics(self) -> dict[str, Any]:
-        """d_lc per head and the other run metrics (``tools.metrics.run_metrics``)."""
+        """d_lc per head and the other run metrics (``sim.metrics.run_metrics``)."""
         tips = np.asarray(self.tips, dtype=float).reshape(-1, 2)
         return run_metrics(tips, self.field.lettuce, self.commands, [], self.steps,
                            self.steps * self.config.node.step_s, 0.0)

@@ -470,3 +470,16 @@ def test_camera_core_refuses_arrays_no_conversion_produces(image: Any) -> None:
     frame = core.process(image, "bgr8", 1.0)
     assert frame.error == "bad_image" and len(frame.points) == 0
     assert core.rejected == {"bad_image": 1}
+
+
+def test_launch_passes_ros_standard_parameters_through(tmp_path: Path) -> None:
+    """A params file with a ``/**`` section of ROS-standard parameters works with launch too
+    (rcl applies them); unknown keys of our groups are still refused."""
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    start_type_description_service: false\n"
+                 "    qos_overrides./odom.subscription.depth: 5\n")
+    p = node_parameters("mpc_controller", [f])
+    assert p["start_type_description_service"] is False
+    assert p["qos_overrides./odom.subscription.depth"] == 5
+    with pytest.raises(ParamError, match="unknown parameter"):
+        node_parameters("mpc_controller", [f], {"mpc.nope": 1})

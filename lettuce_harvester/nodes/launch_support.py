@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..params import ParamError, load_params_file, specs
+from ..params import ParamError, is_ros_standard, load_params_file, specs
 
 EXECUTABLES = {"camera_node": "camera_node", "mpc_controller": "mpc_controller",
                "can_bridge": "can_bridge", "sim_vehicle": "sim_vehicle"}
@@ -60,6 +60,9 @@ def node_parameters(node_name: str, files: Iterable[str | Path],
     for key, value in flat.items():
         if key == "use_sim_time":
             out[key] = bool(value)
+            continue
+        if is_ros_standard(key):  # every ROS 2 node owns these: passed through to rcl
+            out[key] = value
             continue
         if key not in known:
             raise ParamError(f"{node_name}: unknown parameter {key!r}")

@@ -381,6 +381,13 @@ def _capture_reader_warnings(report: ReadReport) -> Iterator[None]:
     logger = logging.getLogger("can.io")
     handler = _LogCapture(report)
     saved = logger.propagate, logger.level
+    # the readers' own loggers (can.io.trc ...) must reach this one: once `launch` has been
+    # imported in the process (ROS test sessions), new loggers do not propagate by default
+    children = [lg for name, lg in logging.Logger.manager.loggerDict.items()
+                if name.startswith("can.io.") and isinstance(lg, logging.Logger)]
+    child_propagate = [lg.propagate for lg in children]
+    for lg in children:
+        lg.propagate = True
     logger.addHandler(handler)
     logger.propagate = False
     logger.setLevel(logging.INFO)
@@ -389,6 +396,8 @@ def _capture_reader_warnings(report: ReadReport) -> Iterator[None]:
     finally:
         logger.removeHandler(handler)
         logger.propagate, logger.level = saved
+        for lg, prop in zip(children, child_propagate, strict=True):
+            lg.propagate = prop
 
 
 def _open_text(path: Path) -> TextIO:

@@ -6,7 +6,11 @@
 camera_node:
   ros__parameters:
     node:
-      frame_id: "base_link"          # frame of lettuce/detections
+      frame_id: "base_link"          # frame of lettuce/detections; parent of the camera TF
+      image_transport: "raw"         # raw: camera/image_raw; compressed: .../compressed (jpeg/png)
+      publish_tf: true               # static base_link -> camera_link -> camera_optical_frame
+      camera_frame: "camera_link"    # camera body frame (x along the optical axis, z up)
+      optical_frame: "camera_optical_frame"  # x right, y down, z along the axis (images)
       publish_debug_image: true      # lettuce/debug_image, only while subscribed
       use_camera_info: false         # true: intrinsics from camera/camera_info
       diagnostics_period_s: 1.0
@@ -23,6 +27,12 @@ mpc_controller:
       clock_jump_s: 1.0              # ROS time jump (ahead of monotonic; any step back) -> STOP
       extrapolate_odom: true         # predict the pose to the control time
       publish_paths: true            # mpc/reference_path, mpc/predicted_path
+      publish_heads: true            # mpc/heads (MarkerArray: accepted, refused, target)
+      publish_odom_tf: false         # odom -> base_link from odom (the odometry source does it)
+      publish_harvest_unit_tf: true  # static base_link -> harvest_unit (the tip)
+      harvest_unit_frame: "harvest_unit"
+      harvest_log_file: ""           # JSON Lines, one record per passed head; "" = no file
+      harvest_tolerance_m: 0.01      # |estimated d_lc| above this: status off_centre
       diagnostics_period_s: 1.0
       log_throttle_s: 5.0            # read at start-up
 
@@ -50,4 +60,5 @@ sim_vehicle:
       diagnostics_period_s: 1.0      # (wall)
       odom_frame: "odom"
       base_frame: "base_link"
-      camera_frame: "camera"
+      camera_frame: "camera_optical_frame"  # frame of camera/image_raw
+      publish_tf: true               # odom -> base_link (true pose) with each odom message

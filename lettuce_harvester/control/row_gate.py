@@ -75,6 +75,11 @@ class RowGate:
         """Distinct tracks rejected as off-row at least once."""
         return len(self._rejected_ids)
 
+    def accepted_heads(self) -> dict[int, tuple[float, float]]:
+        """Accepted heads by track id, at their last known (x, y), passed ones included (a
+        copy; the harvest log reads it)."""
+        return dict(self._accepted)
+
     def history_points(self) -> np.ndarray:
         """Accepted heads (n, 2), sorted by y, including those already passed."""
         pts = np.array(sorted(self._accepted.values(), key=lambda p: p[1])).reshape(-1, 2)

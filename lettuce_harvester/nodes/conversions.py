@@ -47,7 +47,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterable
-from typing import Any, Protocol, TypeVar
+from typing import Any, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 
@@ -140,6 +140,134 @@ def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
 def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
     """Yaw (rad, about z, from the x axis) of a unit quaternion (ZYX convention)."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+# ----------------------------------------------------------------------------- transforms
+#
+# TF (REP-105 names; REP-103 axes). The tree this package broadcasts:
+#
+#   odom -> base_link              the vehicle centre P (sim_vehicle, or mpc_controller with
+#                                  node.publish_odom_tf), = the odometry pose
+#   base_link -> harvest_unit      static: the harvest unit tip, D_h ahead of P (mpc_controller)
+#   base_link -> camera_link       static: the camera mounting (camera_node), camera body
+#                                  frame: x along the optical axis, y left, z up
+#   camera_link -> camera_optical_frame
+#                                  static: the optical frame (x right, y down in the image,
+#                                  z along the optical axis), the frame of camera/image_raw
+
+
+class Transform(NamedTuple):
+    """A rigid transform ``parent -> child``: the child's origin (m) and orientation (unit
+    quaternion x, y, z, w) expressed in ``parent`` (REP-103 axes): p_parent = R p_child + t."""
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]
+
+
+OPTICAL_FROM_CAMERA_LINK = (-0.5, 0.5, -0.5, 0.5)
+"""(x, y, z, w): camera_link (x forward, y left, z up) -> optical frame (x right, y down, z
+forward); the rotation every ROS camera driver publishes (roll -pi/2, yaw -pi/2)."""
+
+
+def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """A 3x3 rotation matrix -> unit quaternion (x, y, z, w) with w >= 0 (Shepperd's method)."""
+    m = np.asarray(r, dtype=float).reshape(3, 3)
+    tr = float(np.trace(m))
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s,
+             0.25 * s)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + m[i, i] - m[j, j] - m[k, k], 1e-300))
+        v = [0.0, 0.0, 0.0]
+        v[i] = 0.25 * s
+        v[j] = (m[j, i] + m[i, j]) / s
+        v[k] = (m[k, i] + m[i, k]) / s
+        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
+    n = math.sqrt(sum(c * c for c in q))
+    sign = -1.0 if q[3] < 0.0 else 1.0
+    return tuple(float(sign * c / n) for c in q)  # type: ignore[return-value]
+
+
+def quaternion_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) -> 3x3 rotation matrix."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _core_to_rep103_3d(v: np.ndarray) -> np.ndarray:
+    """Core 3-vectors (x right, y forward, z up), rows -> REP-103 (x forward, y left, z up)."""
+    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    return np.column_stack((vehicle_to_rep103(v[:, :2]), v[:, 2]))
+
+
+def pose_to_transform(pose: Pose, parent: str = ODOM_FRAME,
+                      child: str = BASE_FRAME) -> Transform:
+    """Core field pose -> ``odom -> base_link`` (REP-103; the same numbers as the odometry)."""
+    (x, y), = vehicle_to_rep103(np.array([[pose.x, pose.y]]))
+    return Transform(parent, child, (float(x), float(y), 0.0),
+                     yaw_to_quaternion(float(pose.theta)))
+
+
+def harvest_unit_transform(harvest_offset_m: float, parent: str = BASE_FRAME,
+                           child: str = "harvest_unit") -> Transform:
+    """``base_link -> harvest_unit``: the tip P_h, D_h ahead of the vehicle centre, on the
+    ground (eqs. 10-11 in the vehicle frame: x forward = D_h)."""
+    return Transform(parent, child, (float(harvest_offset_m), 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+def camera_transforms(mounting: Any, parent: str = BASE_FRAME, camera: str = "camera_link",
+                      optical: str = "camera_optical_frame") -> tuple[Transform, Transform]:
+    """A ``perception.camera_model.CameraMounting`` -> (``base_link -> camera_link``,
+    ``camera_link -> camera_optical_frame``).
+
+    The optical frame's axes in base_link are the rows of
+    ``camera_model.rotation_vehicle_to_camera`` (OpenCV: x right, y down, z along the optical
+    axis) moved to REP-103; camera_link is the optical frame turned back by
+    ``OPTICAL_FROM_CAMERA_LINK`` (x along the optical axis, y left, z up: for a camera looking
+    straight down x points down and z forward).
+    """
+    from ..perception.camera_model import rotation_vehicle_to_camera
+
+    axes = _core_to_rep103_3d(rotation_vehicle_to_camera(mounting))  # rows: optical x, y, z
+    r_base_optical = axes.T
+    r_link_optical = quaternion_to_matrix(OPTICAL_FROM_CAMERA_LINK)
+    r_base_link = r_base_optical @ r_link_optical.T
+    pos, = _core_to_rep103_3d(np.array([[mounting.x_m, mounting.y_m, mounting.height_m]]))
+    return (Transform(parent, camera, tuple(float(v) for v in pos),  # type: ignore[arg-type]
+                      matrix_to_quaternion(r_base_link)),
+            Transform(camera, optical, (0.0, 0.0, 0.0), OPTICAL_FROM_CAMERA_LINK))
+
+
+def transform_stamped(factory: MessageFactory, tf: Transform, t: Any) -> Any:
+    """Transform -> geometry_msgs/TransformStamped at ``t`` (seconds or a Time message)."""
+    (tx, ty, tz), (qx, qy, qz, qw) = tf.translation, tf.rotation
+    return factory.new(
+        "geometry_msgs/msg/TransformStamped", header=header(factory, t, tf.parent),
+        child_frame_id=str(tf.child),
+        transform=factory.new(
+            "geometry_msgs/msg/Transform",
+            translation=factory.new("geometry_msgs/msg/Vector3", x=float(tx), y=float(ty),
+                                    z=float(tz)),
+            rotation=factory.new("geometry_msgs/msg/Quaternion", x=float(qx), y=float(qy),
+                                 z=float(qz), w=float(qw))))
+
+
+def odometry_to_transform(factory: MessageFactory, msg: Any) -> Any:
+    """nav_msgs/Odometry -> the TransformStamped ``header.frame_id -> child_frame_id`` with
+    the same stamp and pose (mpc_controller's ``node.publish_odom_tf``)."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    tf = Transform(str(msg.header.frame_id), str(msg.child_frame_id),
+                   (float(p.x), float(p.y), float(p.z)),
+                   (float(q.x), float(q.y), float(q.z), float(q.w)))
+    return transform_stamped(factory, tf, msg.header.stamp)
 
 
 # ----------------------------------------------------------------------------- time
@@ -276,6 +404,69 @@ def camera_info_to_dict(msg: Any) -> dict[str, Any]:
     return {"width": int(msg.width), "height": int(msg.height),
             "k": [float(v) for v in msg.k], "d": [float(v) for v in msg.d],
             "distortion_model": str(msg.distortion_model)}
+
+
+COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
+"""What ``compressed_to_array`` decodes: image_transport's ``compressed`` plugin writes
+``format`` as ``"<encoding>; jpeg compressed bgr8"`` (or ``png``); a bare ``jpeg`` / ``png``
+is accepted too. ``compressedDepth`` (16-bit depth PNG) is refused."""
+
+
+@_received("compressed image")
+def compressed_to_array(msg: Any) -> tuple[np.ndarray, str]:
+    """sensor_msgs/CompressedImage (jpeg / png) -> (uint8 array, encoding) with
+    ``cv2.imdecode``: (h, w, 3) ``bgr8`` (what the compressed plugin encodes colour as), (h, w)
+    ``mono8``, (h, w, 4) ``bgra8`` (png with alpha).
+
+    Raises ConversionError ``encoding`` (another format, compressedDepth, 16-bit pixels),
+    ``data`` (no bytes) or ``decode`` (bytes OpenCV cannot decode: corrupt or truncated).
+    """
+    import cv2
+
+    fmt = str(msg.format).lower()
+    words = fmt.replace(";", " ").split()
+    if "compresseddepth" in words or not any(f in words for f in COMPRESSED_FORMATS):
+        raise ConversionError("encoding", f"compressed format {msg.format!r} is not supported "
+                              "(jpeg or png, as image_transport's compressed plugin writes)")
+    buf = _buffer(msg.data)
+    if not buf.size:
+        raise ConversionError("data", "compressed image has no data")
+    try:
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise ConversionError("decode", f"OpenCV: {str(exc)[:200]}") from None
+    if img is None or img.size == 0:
+        raise ConversionError("decode", f"{buf.size} bytes of {msg.format!r} could not be "
+                              "decoded")
+    if img.dtype != np.uint8:
+        raise ConversionError("encoding", f"compressed image decodes to {img.dtype} pixels, "
+                              "expected 8 bit")
+    if img.ndim == 2:
+        return img, "mono8"
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        return img, "bgr8" if img.shape[2] == 3 else "bgra8"
+    raise ConversionError("encoding", f"compressed image decodes to shape {img.shape}")
+
+
+def array_to_compressed(factory: MessageFactory, image_bgr: np.ndarray, t: Stamp,
+                        frame_id: str = "camera_optical_frame", fmt: str = "jpeg",
+                        quality: int = 90) -> Any:
+    """A BGR (or mono) uint8 array -> sensor_msgs/CompressedImage as image_transport's
+    compressed plugin writes it (``format`` ``"bgr8; jpeg compressed bgr8"``)."""
+    import cv2
+
+    arr = np.asarray(image_bgr)
+    if arr.dtype != np.uint8 or arr.ndim not in (2, 3):
+        raise ConversionError("data", f"cannot compress an array of {arr.dtype} {arr.shape}")
+    ext, flags = ((".png", [int(cv2.IMWRITE_PNG_COMPRESSION), 3]) if fmt == "png"
+                  else (".jpg", [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)]))
+    ok, data = cv2.imencode(ext, arr, flags)
+    if not ok:
+        raise ConversionError("data", f"OpenCV could not encode {fmt}")
+    enc = "mono8" if arr.ndim == 2 else "bgr8"
+    return factory.new("sensor_msgs/msg/CompressedImage", header=header(factory, t, frame_id),
+                       format=f"{enc}; {'png' if fmt == 'png' else 'jpeg'} compressed {enc}",
+                       data=factory.byte_sequence(data.reshape(-1)))
 
 
 # ----------------------------------------------------------------------------- detections
@@ -490,6 +681,52 @@ def truth_markers(factory: MessageFactory, lettuce_field: np.ndarray, weeds_fiel
             color=factory.new("std_msgs/msg/ColorRGBA", r=float(rgb[0]), g=float(rgb[1]),
                               b=float(rgb[2]), a=1.0),
             points=[_point(factory, x, y) for x, y in ros]))
+    return factory.new("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+HEAD_MARKERS = (  # namespace, id, diameter (m), colour (r, g, b, a)
+    ("accepted", 0, 0.12, (0.1, 0.6, 1.0, 0.8)),
+    ("refused", 1, 0.08, (1.0, 0.5, 0.0, 0.8)),
+    ("target", 2, 0.16, (1.0, 1.0, 0.0, 0.6)),
+)
+"""``mpc/heads``: the row gate's accepted heads ahead of the tip (blue), the confirmed tracks
+it refused (orange) and the current target, the next accepted head (yellow)."""
+
+
+def heads_markers(factory: MessageFactory, accepted_field: np.ndarray,
+                  refused_field: np.ndarray, target_field: np.ndarray | None, t: Stamp,
+                  frame_id: str = ODOM_FRAME, height_m: float = 0.0) -> Any:
+    """The controller's view of the row -> visualization_msgs/MarkerArray (REP-103
+    ``frame_id``): three markers, one per ``HEAD_MARKERS`` entry; the heads as a SPHERE_LIST
+    (accepted, refused) and the target as a SPHERE. A group with no point is sent as a DELETE
+    of its id, so RViz and Foxglove drop what they showed before (no empty lists)."""
+    cls = factory.cls("visualization_msgs/msg/Marker")
+    groups = (np.asarray(accepted_field, dtype=float).reshape(-1, 2),
+              np.asarray(refused_field, dtype=float).reshape(-1, 2),
+              (np.zeros((0, 2)) if target_field is None
+               else np.asarray(target_field, dtype=float).reshape(-1, 2)[:1]))
+    hdr = header(factory, t, frame_id)
+    markers = []
+    for (ns, mid, diam, rgba), pts in zip(HEAD_MARKERS, groups, strict=True):
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if not len(pts):
+            markers.append(factory.new("visualization_msgs/msg/Marker", header=hdr, ns=ns,
+                                       id=int(mid), action=int(cls.DELETE)))
+            continue
+        ros = vehicle_to_rep103(pts)
+        single = ns == "target"
+        markers.append(factory.new(
+            "visualization_msgs/msg/Marker", header=hdr, ns=ns, id=int(mid),
+            type=int(cls.SPHERE if single else cls.SPHERE_LIST), action=int(cls.ADD),
+            pose=(factory.new("geometry_msgs/msg/Pose",
+                              position=_point(factory, ros[0, 0], ros[0, 1], height_m),
+                              orientation=_quat(factory))
+                  if single else _pose(factory, 0.0, 0.0)),
+            scale=factory.new("geometry_msgs/msg/Vector3", x=float(diam), y=float(diam),
+                              z=float(diam)),
+            color=factory.new("std_msgs/msg/ColorRGBA", r=float(rgba[0]), g=float(rgba[1]),
+                              b=float(rgba[2]), a=float(rgba[3])),
+            points=[] if single else [_point(factory, x, y, height_m) for x, y in ros]))
     return factory.new("visualization_msgs/msg/MarkerArray", markers=markers)
 
 

@@ -5,6 +5,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -17,11 +19,13 @@ from ..control.config import GROUPS as MPC_GROUPS
 from ..control.config import ControllerConfig, config_from_flat, make_controller
 from ..control.controller import ControlOutput
 from ..control.detections import Detections
-from ..control.geometry import Pose
+from ..control.geometry import Pose, tip_position
+from ..control.harvest_log import HarvestLog, HarvestRecord, JsonlWriter
 from ..control.kinematics import advance
 from ..params import build
 from . import diagnostics as diag
 from .clock_watch import ClockWatch
+from .conversions import vehicle_to_rep103
 from .node_params import (
     MpcNodeParams,
 )
@@ -63,6 +67,19 @@ class MpcStep:
     reference: np.ndarray | None = None
     predicted: np.ndarray | None = None
     path_dt_s: float = 0.0
+    refused: np.ndarray | None = None  # (n, 2) field frame: confirmed tracks the gate refused
+    harvested: tuple[HarvestRecord, ...] = ()  # heads the tip passed since the last step
+
+    @property
+    def heads(self) -> np.ndarray | None:
+        """Accepted heads ahead of the tip (field frame), None without a controller step."""
+        return None if self.output is None else self.output.heads
+
+    @property
+    def target(self) -> np.ndarray | None:
+        """The next head the harvest unit is steered to (the nearest accepted one ahead)."""
+        heads = self.heads
+        return None if heads is None or not len(heads) else heads[:1]
 
 
 class MpcCore:
@@ -108,7 +125,15 @@ class MpcCore:
         self.clock = ClockWatch(config.node.clock_jump_s)
         self.jump_at_s: float | None = None  # ROS time of the last jump
         self._after_jump = False  # STOP (clock_jump) until inputs stamped after it arrive
+        self.harvest = HarvestLog(config.node.harvest_tolerance_m)
+        self.harvest_writer: JsonlWriter | None = None
+        self._open_harvest_file(config.node.harvest_log_file)
         self._forget()
+
+    def _open_harvest_file(self, path: str) -> None:
+        if self.harvest_writer is not None:
+            self.harvest_writer.close()
+        self.harvest_writer = JsonlWriter(path) if path else None
 
     def _forget(self) -> None:
         """Drop every input and the controller's state (start, or a jump of ROS time)."""
@@ -120,6 +145,9 @@ class MpcCore:
         self._last_frame_rx_mono: float | None = None
         self._sent: deque[tuple[float, TrackCommand]] = deque(maxlen=256)
         self._last_step_s: float | None = None
+        self._harvest_fed_s: float | None = None  # newest odometry stamp given to the log
+        if hasattr(self, "harvest"):
+            self.harvest.reset_motion()
 
     # -- parameters ------------------------------------------------------------------------
     def set_config(self, config: MpcNodeConfig) -> None:
@@ -129,6 +157,9 @@ class MpcCore:
         self.controller.tracker.params = c.tracking
         self.controller.gate.params = c.row_gate
         self.clock.forward_s = config.node.clock_jump_s
+        self.harvest.tolerance_m = config.node.harvest_tolerance_m
+        if config.node.harvest_log_file != self.config.node.harvest_log_file:
+            self._open_harvest_file(config.node.harvest_log_file)
         self.config = config
         self.counters["param_updates"] += 1
 
@@ -269,7 +300,12 @@ class MpcCore:
                 mpc = self.config.controller.mpc
                 dt = mpc.horizon_s / mpc.horizon_steps
                 self.solve_times.add(ctl.plan.solve_time_ms)
-            out = MpcStep(now_s, ctl.command, ctl.status, ctl, ref, pred, dt)
+            refused = np.array([(t.x, t.y) for t in self.controller.gate.last_rejected]
+                               ).reshape(-1, 2)
+            out = MpcStep(now_s, ctl.command, ctl.status, ctl, ref, pred, dt, refused)
+        harvested = self._log_harvest(out.status)
+        if harvested:
+            out = dataclasses.replace(out, harvested=harvested)
         self._sent.append((now_s, out.command))
         self.last = out
         ms = 1e3 * (time.perf_counter() - wall0)
@@ -278,6 +314,31 @@ class MpcCore:
             self.counters["overruns"] += 1
         return out
 
+    # -- the harvest log ---------------------------------------------------------------------
+    def _log_harvest(self, status: str) -> tuple[HarvestRecord, ...]:
+        """Give the odometry received since the last step (tip positions) and the gate's
+        accepted heads to the harvest log; write the heads passed (JSON Lines)."""
+        fed = self._harvest_fed_s
+        new = [(t, p) for t, p in self._odom if fed is None or t > fed]
+        if not new:
+            return ()
+        self._harvest_fed_s = new[-1][0]
+        d_h = self.config.controller.vehicle.harvest_offset_m
+        heads = self.controller.gate.accepted_heads()
+        out: list[HarvestRecord] = []
+        for t, pose in new:
+            out.extend(self.harvest.update(t, tip_position(pose, d_h), heads, status))
+            heads = None  # remembered by the log
+        if self.harvest_writer is not None:
+            for rec in out:
+                self.harvest_writer.write(harvest_json(rec, self.config.node.odom_frame))
+        return tuple(out)
+
+    def close(self) -> None:
+        """Close the harvest log file."""
+        if self.harvest_writer is not None:
+            self.harvest_writer.close()
+
     def diagnostics(self, node_name: str) -> diag.DiagStatus:
         st = self.controller.stats
         problems = (st.deadline_misses + sum(self.rejected.values()) + st.nonfinite_detections
@@ -285,6 +346,13 @@ class MpcCore:
         extra: dict[str, Any] = dict(self.counters)
         extra["recent_problems"] = problems - self._problems_reported
         extra["tracks"] = len(self.controller.tracker.tracks)
+        hs = self.harvest.summary
+        extra.update({"harvested_heads": hs.count, "harvest_off_centre": hs.off_centre,
+                      "harvest_mean_abs_d_lc_mm": round(1e3 * hs.mean_abs_m, 2),
+                      "harvest_max_abs_d_lc_mm": round(1e3 * hs.max_abs_m, 2)})
+        if self.harvest_writer is not None:
+            extra["harvest_log_written"] = self.harvest_writer.written
+            extra["harvest_log_errors"] = self.harvest_writer.errors
         self._problems_reported = problems
         last = self.last
         solve = {**self.solve_times.summary("solve"), **self.step_times.summary("step")}
@@ -293,3 +361,14 @@ class MpcCore:
                                self.controller.gate.rejected, self.rejected, extra, solve)
 
 
+def harvest_json(rec: HarvestRecord, frame: str = "odom") -> str:
+    """One harvest-log line: the head in the REP-103 ``frame`` (``x_m`` along the row, ``y_m``
+    to the left, as on the wire) and in the core's field frame (``field_x_m`` right,
+    ``field_y_m`` along the row); ``d_lc_m`` signed, positive = the harvest unit passed to the
+    right of the head."""
+    (ox, oy), = vehicle_to_rep103(np.array([[rec.x_m, rec.y_m]]))
+    return json.dumps({"head_id": rec.head_id, "t_s": round(rec.t_s, 6), "frame": frame,
+                       "x_m": round(float(ox), 6), "y_m": round(float(oy), 6),
+                       "field_x_m": round(rec.x_m, 6), "field_y_m": round(rec.y_m, 6),
+                       "d_lc_m": round(rec.d_lc_m, 6), "status": rec.status,
+                       "controller_status": rec.controller_status})

@@ -34,7 +34,18 @@ logger refuses a different ``throttle_duration_sec`` at a call site it has seen.
 class CameraNodeParams:
     """camera_node: what the adapter around ``LettuceDetector`` does."""
 
-    frame_id: str = param("base_link", "frame of lettuce/detections (REP-103 vehicle frame)")
+    frame_id: str = param("base_link", "frame of lettuce/detections (REP-103 vehicle frame), "
+                          "parent of the camera's static transform")
+    image_transport: str = param("raw", "raw: subscribe camera/image_raw (sensor_msgs/Image); "
+                                 "compressed: camera/image_raw/compressed "
+                                 "(sensor_msgs/CompressedImage, jpeg or png)",
+                                 choices=("raw", "compressed"))
+    publish_tf: bool = param(True, "broadcast the mounting (mounting.*) as static transforms "
+                             "frame_id -> camera_frame -> optical_frame on /tf_static")
+    camera_frame: str = param("camera_link", "camera body frame (x along the optical axis, "
+                              "y left, z up)")
+    optical_frame: str = param("camera_optical_frame", "camera optical frame (x right, y down, "
+                               "z along the optical axis), the frame images are in")
     publish_debug_image: bool = param(True, "publish lettuce/debug_image (only while someone "
                                       "subscribes)")
     use_camera_info: bool = param(False, "take the intrinsics from camera/camera_info instead "
@@ -63,6 +74,19 @@ class MpcNodeParams:
     extrapolate_odom: bool = param(True, "predict the odometry pose forward to the control "
                                    "time with the commands sent (nominal kinematics)")
     publish_paths: bool = param(True, "publish mpc/reference_path and mpc/predicted_path")
+    publish_heads: bool = param(True, "publish mpc/heads (MarkerArray: accepted heads, heads "
+                                "refused by the row gate, the target) every control period")
+    publish_odom_tf: bool = param(False, "broadcast odom -> base_link on /tf from each odom "
+                                  "message (off: the odometry source usually does it)")
+    publish_harvest_unit_tf: bool = param(True, "broadcast the static base_link -> "
+                                          "harvest_unit (the tip, vehicle.harvest_offset_m "
+                                          "ahead) on /tf_static")
+    harvest_unit_frame: str = param("harvest_unit", "frame of the harvest unit tip")
+    harvest_log_file: str = param("", "JSON Lines file, one record per head the harvest unit "
+                                  "passes (id, position, estimated d_lc, time, status); "
+                                  "appended to; empty: no file (diagnostics still count)")
+    harvest_tolerance_m: float = param(0.01, "a passed head with |estimated d_lc| above this "
+                                       "is logged as off_centre, m", 0.0, 1.0)
     diagnostics_period_s: float = param(1.0, "diagnostics publication period, s", 0.05, 60.0)
     log_throttle_s: float = param(5.0, "at most one warning per kind per this many seconds, s",
                                   0.1, 3600.0)
@@ -113,7 +137,10 @@ class SimNodeParams:
                                         0.05, 60.0)
     odom_frame: str = param("odom", "frame of odom, the truth markers")
     base_frame: str = param("base_link", "child frame of odom, frame of ideal detections")
-    camera_frame: str = param("camera", "frame of camera/image_raw")
+    camera_frame: str = param("camera_optical_frame", "frame of camera/image_raw (the "
+                              "optical frame camera_node broadcasts)")
+    publish_tf: bool = param(True, "broadcast odom_frame -> base_frame on /tf from the true "
+                             "pose, with each odom message")
 
 
 class ParamTable(Generic[C]):

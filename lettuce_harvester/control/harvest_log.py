@@ -69,9 +69,10 @@ class HarvestLog:
     """Detects tip crossings of known heads and turns each into a ``HarvestRecord``.
 
     Call ``update(t_s, tip, heads)`` with successive tip positions (time order) and the
-    accepted heads known now (id -> (x, y), the latest estimate; heads not given again are
-    remembered at their last estimate until passed). A head is logged once, at the first step
-    whose segment from the previous tip to this one reaches its y (``y_prev < y_head <= y``).
+    accepted heads known now (id -> (x, y), the latest estimates: the whole set, so a head the
+    gate gave up for a better candidate is forgotten; ``None``: unchanged since the last
+    call). A head is logged once, at the first step whose segment from the previous tip to
+    this one reaches its y (``y_prev < y_head <= y``).
     """
 
     def __init__(self, tolerance_m: float = 0.010) -> None:
@@ -90,9 +91,10 @@ class HarvestLog:
                heads: Mapping[int, tuple[float, float]] | None = None,
                controller_status: str = "") -> list[HarvestRecord]:
         """One tip sample; the heads passed since the previous one, in the order passed."""
-        for hid, (hx, hy) in (heads or {}).items():
-            if hid not in self._logged and math.isfinite(hx) and math.isfinite(hy):
-                self._known[int(hid)] = (float(hx), float(hy))
+        if heads is not None:  # the gate's set now: a head it gave up is no head
+            self._known = {int(hid): (float(hx), float(hy)) for hid, (hx, hy) in heads.items()
+                           if hid not in self._logged and math.isfinite(hx)
+                           and math.isfinite(hy)}
         tx, ty = float(tip[0]), float(tip[1])
         if not (math.isfinite(tx) and math.isfinite(ty) and math.isfinite(t_s)):
             return []

@@ -8,7 +8,12 @@ Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interfa
 * publishes ``track_command`` (std_msgs/Int8: 0 STOP, 1 LEFT, 2 STRAIGHT, 3 RIGHT; reliable,
   depth 10) once per ``mpc.control_period_s`` on the node's clock (``/clock`` with
   use_sim_time), ``mpc/reference_path`` and ``mpc/predicted_path`` (nav_msgs/Path, odom frame,
-  the vehicle centre over the horizon) and ``diagnostics`` every ``node.diagnostics_period_s``.
+  the vehicle centre over the horizon), ``mpc/heads`` (visualization_msgs/MarkerArray, odom:
+  accepted heads, heads the row gate refused, the target; every period) and ``diagnostics``
+  every ``node.diagnostics_period_s`` (with the harvest log's count, mean and max |d_lc|);
+* TF: static ``base_link -> harvest_unit`` (the tip); ``odom -> base_link`` from each odom
+  message only with ``node.publish_odom_tf`` (off: the odometry source usually broadcasts it);
+* the harvest log: one JSON line per head the tip passes to ``node.harvest_log_file``.
 
 The work is ``mpc_core.MpcCore`` (``RowController`` plus the stale-input rules: STOP on missing or
 stale odometry or detections, never a held turn). A malformed message (wrong frame, NaN pose,
@@ -22,11 +27,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from std_msgs.msg import Int8
+from tf2_ros import TransformBroadcaster
+from visualization_msgs.msg import MarkerArray
 
 from . import conversions as cv
 from .mpc_core import MpcCore, MpcNodeConfig, mpc_config_from_flat, mpc_groups
@@ -36,6 +44,7 @@ from .ros_common import (
     DEFAULT_QOS,
     SENSOR_QOS,
     RclpyFactory,
+    StaticFrames,
     mono_s,
     now_s,
     run,
@@ -61,7 +70,13 @@ class MpcControllerNode(Node):
         self.cmd_pub = self.create_publisher(Int8, "track_command", COMMAND_QOS)
         self.ref_pub = self.create_publisher(Path, "mpc/reference_path", DEFAULT_QOS)
         self.pred_pub = self.create_publisher(Path, "mpc/predicted_path", DEFAULT_QOS)
+        self.heads_pub = self.create_publisher(MarkerArray, "mpc/heads", DEFAULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
+        self._tf = TransformBroadcaster(self)
+        self._static_tf = StaticFrames(self)
+        self._static_sent: tuple[Any, ...] | None = None
+        self._send_static_tf()
+        self._heads_shown = False
         self.create_subscription(PoseArray, "lettuce/detections", self._on_detections,
                                  SENSOR_QOS)
         self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
@@ -82,11 +97,25 @@ class MpcControllerNode(Node):
         """Post-set: keep the new configuration for the start of the next period."""
         self._pending = config
 
+    def _send_static_tf(self) -> None:
+        """base_link -> harvest_unit (static), again when the offset or a frame changes."""
+        cfg = self.core.config
+        key = (cfg.node.publish_harvest_unit_tf, cfg.node.base_frame,
+               cfg.node.harvest_unit_frame, cfg.controller.vehicle.harvest_offset_m)
+        if not cfg.node.publish_harvest_unit_tf or key == self._static_sent:
+            return
+        self._static_sent = key
+        tf = cv.harvest_unit_transform(cfg.controller.vehicle.harvest_offset_m,
+                                       cfg.node.base_frame, cfg.node.harvest_unit_frame)
+        self._static_tf.send([cv.transform_stamped(self.factory, tf,
+                                                   self.get_clock().now().to_msg())])
+
     def _apply_pending(self) -> None:
         config, self._pending = self._pending, None
         if config is None:
             return
         self.core.set_config(config)
+        self._send_static_tf()
         period = config.controller.mpc.control_period_s
         if period != self._period_s:
             self.destroy_timer(self._timer)
@@ -123,6 +152,9 @@ class MpcControllerNode(Node):
             self.get_logger().warning("dropped odom: stamped in the future or out of order "
                                       "(check the clocks / use_sim_time)",
                                       throttle_duration_sec=self._throttle_s)
+            return
+        if self.core.config.node.publish_odom_tf:
+            self._tf.sendTransform(cv.odometry_to_transform(self.factory, msg))
 
     def _on_clock_jump(self, now: float, mono: float) -> None:
         self.core.on_clock_jump(now, mono)
@@ -145,6 +177,29 @@ class MpcControllerNode(Node):
                                              step.path_dt_s, frame))
             self.pred_pub.publish(cv.path_msg(self.factory, step.predicted, step.t_s,
                                               step.path_dt_s, frame))
+        if self.core.config.node.publish_heads:
+            self._publish_heads(step)
+        for rec in step.harvested:
+            self.get_logger().info(
+                f"head {rec.head_id} passed: estimated d_lc {1e3 * rec.d_lc_m:+.1f} mm "
+                f"({rec.status}); {self.core.harvest.summary.count} heads, max |d_lc| "
+                f"{1e3 * self.core.harvest.summary.max_abs_m:.1f} mm")
+
+    def _publish_heads(self, step: Any) -> None:
+        """mpc/heads every period while the controller runs; once cleared when it stops."""
+        if step.output is None:
+            if not self._heads_shown:
+                return
+            self._heads_shown = False
+            empty = np.zeros((0, 2))
+            self.heads_pub.publish(cv.heads_markers(self.factory, empty, empty, None,
+                                                    step.t_s,
+                                                    self.core.config.node.odom_frame))
+            return
+        self._heads_shown = True
+        refused = step.refused if step.refused is not None else np.zeros((0, 2))
+        self.heads_pub.publish(cv.heads_markers(self.factory, step.heads, refused, step.target,
+                                                step.t_s, self.core.config.node.odom_frame))
 
     def _on_diagnostics(self) -> None:
         status = self.core.diagnostics(self.get_name())
@@ -153,7 +208,7 @@ class MpcControllerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """``ros2 run lettuce_harvester mpc_controller [--ros-args --params-file ...]``."""
-    run(MpcControllerNode, args)
+    run(MpcControllerNode, args, on_exit=lambda n: n.core.close())
 
 
 if __name__ == "__main__":

@@ -85,6 +85,25 @@ class RclpyFactory:
         return out
 
 
+class StaticFrames:
+    """Static transforms of one node on ``/tf_static`` (what tf2_ros'
+    StaticTransformBroadcaster does: reliable, transient local, depth 1, all of the node's
+    transforms in one TFMessage), except that sending a child frame again *replaces* its
+    transform (a live change of the camera mounting or of the harvest offset)."""
+
+    def __init__(self, node: Node) -> None:
+        from tf2_msgs.msg import TFMessage
+
+        self._msg_type = TFMessage
+        self._pub = node.create_publisher(TFMessage, "/tf_static", LATCHED_QOS)
+        self._by_child: dict[str, Any] = {}
+
+    def send(self, transforms: list[Any]) -> None:
+        for t in transforms:
+            self._by_child[t.child_frame_id] = t
+        self._pub.publish(self._msg_type(transforms=list(self._by_child.values())))
+
+
 def now_s(node: Node) -> float:
     """The node's clock (ROS time: /clock when use_sim_time) in seconds."""
     return node.get_clock().now().nanoseconds * 1e-9

@@ -7,11 +7,13 @@
   process, ``udp_multicast`` across processes, ``socketcan`` on vcan0) and can_bridge drives it;
   ``direct``: ``track_command`` is obeyed after the field's actuator latency (no CAN).
 * Sensors every ``node.step_s`` of simulated time: ``odom`` (nav_msgs/Odometry, exact pose,
-  REP-103, reliable depth 10), and ``sim.camera`` = ``rendered``: ``camera/image_raw``
-  (sensor_msgs/Image bgr8, frame ``camera``, sensor-data QoS) rendered through the default
-  camera model (config/camera.yaml's values), or ``ideal``: ``lettuce/detections`` directly
-  (every head and weed in the camera window plus the field's noise); ``sim/lettuce_truth``
-  (visualization_msgs/MarkerArray, transient local); ``diagnostics``.
+  REP-103, reliable depth 10) with the same pose on ``/tf`` (``odom -> base_link``,
+  ``node.publish_tf``), and ``sim.camera`` = ``rendered``: ``camera/image_raw``
+  (sensor_msgs/Image bgr8, frame ``camera_optical_frame``, sensor-data QoS) rendered
+  through the default camera model (config/camera.yaml's values), or ``ideal``:
+  ``lettuce/detections`` directly (every head and weed in the camera window plus the field's
+  noise); ``sim/lettuce_truth`` (visualization_msgs/MarkerArray, transient local);
+  ``diagnostics``.
 * Time: ``node.publish_clock`` publishes ``/clock`` from 0 (run the other nodes with
   use_sim_time); ``node.real_time_factor`` sets simulated seconds per wall second;
   ``node.lockstep`` paces the simulation to the controller (one step per track_command after
@@ -42,6 +44,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Int8
+from tf2_ros import TransformBroadcaster
 from visualization_msgs.msg import MarkerArray
 
 from ..control.commands import TrackCommand
@@ -87,6 +90,7 @@ class SimVehicleNode(Node):
         self.det_pub = self.create_publisher(PoseArray, "lettuce/detections", SENSOR_QOS)
         self.truth_pub = self.create_publisher(MarkerArray, "sim/lettuce_truth", LATCHED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
+        self._tf = TransformBroadcaster(self) if node.publish_tf else None
         self.clock_pub = (self.create_publisher(Clock, "/clock", DEFAULT_QOS)
                           if node.publish_clock else None)
         self.create_subscription(Int8, "track_command", self._on_command, COMMAND_QOS)
@@ -174,9 +178,11 @@ class SimVehicleNode(Node):
         obs = self.core.observe(with_camera)
         t_ns = self._t0_ns + obs.t_ns
         stamp = cv.ns_to_stamp(self.factory, t_ns)
-        self.odom_pub.publish(cv.pose_to_odometry(self.factory, obs.pose, stamp, obs.speed_mps,
-                                                  obs.yaw_rate_radps, node.odom_frame,
-                                                  node.base_frame))
+        odom = cv.pose_to_odometry(self.factory, obs.pose, stamp, obs.speed_mps,
+                                   obs.yaw_rate_radps, node.odom_frame, node.base_frame)
+        self.odom_pub.publish(odom)
+        if self._tf is not None:
+            self._tf.sendTransform(cv.odometry_to_transform(self.factory, odom))
         if obs.detections is not None:
             self.det_pub.publish(cv.detections_to_pose_array(self.factory, obs.detections,
                                                              stamp, node.base_frame))

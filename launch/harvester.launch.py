@@ -39,6 +39,11 @@ ARGUMENTS = [
     ("can_interface", "can0", "socketcan interface of the actuator ECU"),
     ("use_camera_info", "false", "take the intrinsics from camera/camera_info"),
     ("autostart", "true", "can_bridge configures and activates itself"),
+    ("image_transport", "raw", "camera_node input: raw (camera/image_raw) or compressed "
+     "(camera/image_raw/compressed)"),
+    ("publish_odom_tf", "false", "mpc_controller broadcasts odom -> base_link from odom "
+     "(when the odometry source does not)"),
+    ("harvest_log_file", "", "mpc_controller's per-head harvest log (JSON Lines); empty: off"),
 ]
 
 
@@ -47,8 +52,12 @@ def _setup(context, *args, **kwargs):
     nodes_file = arg["nodes_params"]
     specs = [
         ("camera_node", [arg["camera_params"], nodes_file],
-         {"node.use_camera_info": as_bool(arg["use_camera_info"])}),
-        ("mpc_controller", [arg["mpc_params"], nodes_file], {}),
+         {"node.use_camera_info": as_bool(arg["use_camera_info"]),
+          "node.image_transport": arg["image_transport"]}),
+        ("mpc_controller", [arg["mpc_params"], nodes_file],
+         {"node.publish_odom_tf": as_bool(arg["publish_odom_tf"]),
+          **({"node.harvest_log_file": arg["harvest_log_file"]}
+             if arg["harvest_log_file"] else {})}),
         ("can_bridge", [arg["can_params"], nodes_file],
          {"bus.interface": "socketcan", "bus.channel": arg["can_interface"],
           "node.autostart": as_bool(arg["autostart"])}),

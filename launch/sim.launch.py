@@ -4,6 +4,7 @@ can_bridge -> (CAN, through can_hub) -> the ECU emulator inside sim_vehicle.
     ros2 launch lettuce_harvester sim.launch.py
     ros2 launch lettuce_harvester sim.launch.py field_file:=/path/field.yaml camera:=ideal
     ros2 launch lettuce_harvester sim.launch.py actuators:=direct      # no CAN in the loop
+    ros2 launch lettuce_harvester sim.launch.py rviz:=true             # and watch it in RViz
 
 The bridge and the emulated ECU run in different processes, so the default CAN bus is
 python-can-remote (``interface: remote``) through ``can_hub``, which this file starts on
@@ -18,6 +19,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.substitutions import ExecutableInPackage
@@ -50,6 +52,10 @@ ARGUMENTS = [
     ("use_sim_time", "true", "sim_vehicle publishes /clock, the others follow it"),
     ("real_time_factor", "1.0", "simulated seconds per wall second (with use_sim_time)"),
     ("lockstep", "false", "pace the simulation to the controller (with use_sim_time)"),
+    ("rviz", "false", "start rviz2 with share/lettuce_harvester/rviz/sim.rviz (needs rviz2)"),
+    ("rviz_config", os.path.join(get_package_share_directory(PACKAGE), "rviz", "sim.rviz"),
+     "RViz config file for rviz:=true"),
+    ("harvest_log_file", "", "mpc_controller's per-head harvest log (JSON Lines); empty: off"),
 ]
 
 
@@ -67,7 +73,9 @@ def _setup(context, *args, **kwargs):
     specs = [
         ("sim_vehicle", [arg["sim_params"], nodes_file], sim, False),
         ("camera_node", [arg["camera_params"], nodes_file], {}, sim_time),
-        ("mpc_controller", [arg["mpc_params"], nodes_file], {}, sim_time),
+        ("mpc_controller", [arg["mpc_params"], nodes_file],
+         {"node.harvest_log_file": arg["harvest_log_file"]} if arg["harvest_log_file"] else {},
+         sim_time),
         ("can_bridge", [arg["can_params"], nodes_file], bus, sim_time),
     ]
     actions = []
@@ -81,6 +89,11 @@ def _setup(context, *args, **kwargs):
         params = node_parameters(name, files, overrides, use_sim_time)
         actions.append(Node(package=PACKAGE, executable=name, name=name, namespace=ns,
                             parameters=[params], output="screen"))
+    # rviz2 only when asked for: a machine without it still launches with rviz:=false
+    actions.append(Node(package="rviz2", executable="rviz2", name="rviz2", namespace=ns,
+                        arguments=["-d", arg["rviz_config"]],
+                        parameters=[{"use_sim_time": sim_time}], output="screen",
+                        condition=IfCondition(LaunchConfiguration("rviz"))))
     return actions
 
 

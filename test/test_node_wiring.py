@@ -364,6 +364,9 @@ def test_launch_files_parse_and_name_installed_executables(launch: str) -> None:
             kw = {k.arg: k.value for k in node.keywords}
             pkg = kw["package"]
             value = consts[pkg.id] if isinstance(pkg, ast.Name) else ast.literal_eval(pkg)
+            if value == "rviz2":  # optional viewer: only behind a launch condition
+                assert launch == "sim.launch.py" and "condition" in kw
+                continue
             assert value == "lettuce_harvester"
             assert {"executable", "name", "namespace", "parameters"} <= set(kw)
             calls += 1
@@ -379,6 +382,25 @@ def test_launch_files_parse_and_name_installed_executables(launch: str) -> None:
     for name in named:
         module, func = scripts[EXECUTABLES[name]].split(":")
         assert func == "main" and (ROOT / (module.replace(".", "/") + ".py")).is_file()
+
+
+def test_view_configs_are_installed_and_name_the_package_topics() -> None:
+    """rviz/sim.rviz and config/foxglove/layout.json: installed by setup.py, and every topic
+    they show is one the nodes publish (relative in RViz, so namespace:= still works)."""
+    import json
+
+    setup = (ROOT / "setup.py").read_text()
+    assert '"rviz/*.rviz"' in setup and '"config/foxglove/*.json"' in setup
+    topics = {"mpc/reference_path", "mpc/predicted_path", "mpc/heads", "sim/lettuce_truth",
+              "lettuce/detections", "lettuce/debug_image"}
+    rviz = (ROOT / "rviz" / "sim.rviz").read_text()
+    assert "rviz_default_plugins/TF" in rviz and "Fixed Frame: odom" in rviz
+    for t in topics:
+        assert f"Value: {t}\n" in rviz, t
+    layout = json.loads((ROOT / "config" / "foxglove" / "layout.json").read_text())
+    text = json.dumps(layout)
+    for t in topics | {"tf"}:
+        assert f'"/{t}"' in text, t
 
 
 @pytest.mark.parametrize("node,component", [("camera_node", "camera.yaml"),

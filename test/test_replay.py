@@ -80,7 +80,8 @@ def test_recorded_bag_contents(bags: dict[str, Path], paper_run: SimResult) -> N
     assert abs(counts.pop("/diagnostics") - seconds) <= 2  # 1 Hz, as the node
     assert abs(counts.pop("/sim/lettuce_truth") - seconds) <= 2
     assert counts == {"/lettuce/detections": n, "/odom": n, "/track_command": n,
-                      "/tracks/state": n, "/mpc/predicted_path": n, "/mpc/reference_path": n}
+                      "/tracks/state": n, "/mpc/predicted_path": n, "/mpc/reference_path": n,
+                      "/tf": n, "/tf_static": 1}
     run = load_bag_run(bags["mcap"])
     assert run.origin_ns == SIM_EPOCH_NS
     dt = paper_run.config.mpc.control_period_s

@@ -26,7 +26,12 @@ topic                       type                                 content
 ``sim/lettuce_truth``       visualization_msgs/msg/MarkerArray   frame ``odom``, true heads and
                                                                  weeds, every 1 s
 ``camera/image_raw``        sensor_msgs/msg/Image                optional (``image_period_s``):
-                                                                 bgr8, frame ``camera``
+                                                                 bgr8, ``camera_optical_frame``
+``/tf``                     tf2_msgs/msg/TFMessage               ``odom -> base_link`` per step
+                                                                 (= the odometry), as sim_vehicle
+``/tf_static``              tf2_msgs/msg/TFMessage               once at t = 0: ``base_link ->
+                                                                 harvest_unit``, ``camera_link``,
+                                                                 ``camera_optical_frame``
 ==========================  ===================================  ==================================
 
 Stamps: simulated time from 0 (as ``sim_vehicle`` stamps with ``publish_clock``): step k at
@@ -74,7 +79,7 @@ from .bag_io import BagError, BagWriter, typestore
 SIM_EPOCH_NS = 0  # simulated time from 0, as sim_vehicle stamps with publish_clock
 FRAME_ODOM = "odom"
 FRAME_BASE = "base_link"
-FRAME_CAMERA = "camera"
+FRAME_CAMERA = "camera_optical_frame"
 CUSTOM = "lettuce_harvester."
 FORMAT_VERSION = "1"
 
@@ -88,6 +93,8 @@ T_TRUTH = "sim/lettuce_truth"
 T_PRED = "mpc/predicted_path"
 T_REF = "mpc/reference_path"
 T_IMAGE = "camera/image_raw"
+T_TF = "/tf"
+T_TF_STATIC = "/tf_static"
 TYPES: dict[str, str] = {
     T_DETECTIONS: "geometry_msgs/msg/PoseArray",
     T_ODOM: "nav_msgs/msg/Odometry",
@@ -98,6 +105,8 @@ TYPES: dict[str, str] = {
     T_PRED: "nav_msgs/msg/Path",
     T_REF: "nav_msgs/msg/Path",
     T_IMAGE: "sensor_msgs/msg/Image",
+    T_TF: "tf2_msgs/msg/TFMessage",
+    T_TF_STATIC: "tf2_msgs/msg/TFMessage",
 }
 NODE_MPC = "mpc_controller"
 
@@ -145,6 +154,21 @@ class Msgs:
     def path(self, t_ns: int, xy: np.ndarray, dt_s: float) -> Any:
         """(n, 2) core field points, pose k stamped t + k * dt_s -> Path in odom."""
         return self.cv.path_msg(self.f, xy, t_ns * 1e-9, dt_s, FRAME_ODOM)
+
+    def tf(self, odom: Any) -> Any:
+        """/tf: the odometry's pose as ``odom -> base_link``."""
+        return self.f.new("tf2_msgs/msg/TFMessage",
+                          transforms=[self.cv.odometry_to_transform(self.f, odom)])
+
+    def tf_static(self, t_ns: int, harvest_offset_m: float) -> Any:
+        """/tf_static: the harvest unit tip and the default camera mounting
+        (config/camera.yaml, the one the simulator renders with)."""
+        from ..perception.camera_model import CameraMounting
+
+        tfs = [self.cv.harvest_unit_transform(harvest_offset_m, FRAME_BASE),
+               *self.cv.camera_transforms(CameraMounting(), FRAME_BASE)]
+        return self.f.new("tf2_msgs/msg/TFMessage", transforms=[
+            self.cv.transform_stamped(self.f, tf, self.stamp(t_ns)) for tf in tfs])
 
     def markers(self, t_ns: int, heads: np.ndarray, weeds: np.ndarray) -> Any:
         return self.cv.truth_markers(self.f, heads, weeds, self.stamp(t_ns), FRAME_ODOM)
@@ -330,8 +354,11 @@ def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
     images = _images(fld, sim, log, image_period_s) if image_period_s > 0.0 else []
     window = TimeWindow()
     with BagWriter(path, storage) as w:
-        for topic in (T_DETECTIONS, T_ODOM, T_COMMAND, T_STATE, T_DIAG, T_TRUTH):
+        for topic in (T_DETECTIONS, T_ODOM, T_COMMAND, T_STATE, T_DIAG, T_TRUTH, T_TF,
+                      T_TF_STATIC):
             w.add(topic, TYPES[topic])
+        w.write(T_TF_STATIC, stamp_ns(log.t[0]),
+                m.tf_static(stamp_ns(log.t[0]), cfg.vehicle.harvest_offset_m))
         if log.outputs:
             w.add(T_PRED, TYPES[T_PRED])
             w.add(T_REF, TYPES[T_REF])
@@ -345,7 +372,9 @@ def record_run(path: str | Path, result: SimResult, storage: str = "mcap",
             if log.t[k] + 1e-9 >= next_truth:
                 w.write(T_TRUTH, tk, m.markers(tk, fld.lettuce, fld.weeds))
                 next_truth += truth_period_s
-            w.write(T_ODOM, tk, m.odometry(tk, log.pose[k], *vel[k]))
+            odom = m.odometry(tk, log.pose[k], *vel[k])
+            w.write(T_ODOM, tk, odom)
+            w.write(T_TF, tk, m.tf(odom))
             if nxt is not None and nxt[0] == k:
                 w.write(T_IMAGE, tk, m.image(tk, nxt[1]))
                 nxt = next(img_iter, None)

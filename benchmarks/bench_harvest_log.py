@@ -10,7 +10,9 @@ head's estimate within 2 mm of the truth with the ideal camera, 5 mm with the re
 on the built-in rows. A head is matched to the record nearest it (within 5 cm): where the
 tracker merged a head with a weed beside it (near_weeds rows: a weed 2-3 cm away, the
 tracker's association radius) the record is the merged track's and its error is the
-tracker's, and counts "over".
+tracker's, and counts "over". A record near no true head ("unmatched") is a track the row
+gate accepted where there is no head (rendered camera, gaps row: one before the row, one in
+a 0.9 m gap): the log reports what the controller believed.
 """
 
 from __future__ import annotations

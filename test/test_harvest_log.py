@@ -56,10 +56,13 @@ def test_each_head_once_in_order_and_forgotten_heads() -> None:
     log.update(4.0, (0.0, 0.3), {7: (0.0, 0.35), 8: (0.02, 0.36)})
     assert [r.head_id for r in log.update(5.0, (0.0, 0.4), {8: (0.02, 0.36)})] == [8]
     log.reset_motion()  # after a clock jump the next sample starts afresh
-    log.update(6.0, (0.0, 0.0), {9: (0.0, 0.01)})
-    assert [r.head_id for r in log.update(7.0, (0.0, 0.02))] == [9]
+    log.update(6.0, (0.2, 0.0), {9: (0.2, 0.01)})
+    assert [r.head_id for r in log.update(7.0, (0.2, 0.02))] == [9]
     assert log.update(8.0, (float("nan"), 0.5)) == []
     assert log.summary.count == 4
+    # a new track on the head just logged (re-detected as the tip passed) is not a new head
+    log.update(9.0, (0.2, 0.02), {10: (0.203, 0.025)})
+    assert log.update(10.0, (0.2, 0.03)) == [] and log.duplicates == 1
 
 
 def test_jsonl_writer_appends_and_survives_errors(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -72,13 +73,18 @@ class HarvestLog:
     accepted heads known now (id -> (x, y), the latest estimates: the whole set, so a head the
     gate gave up for a better candidate is forgotten; ``None``: unchanged since the last
     call). A head is logged once, at the first step whose segment from the previous tip to
-    this one reaches its y (``y_prev < y_head <= y``).
+    this one reaches its y (``y_prev < y_head <= y``); a crossing within ``min_separation_m``
+    of a head already logged is the same plant under a new track id (a head re-detected as
+    the tip passes it) and is skipped, counted in ``duplicates``.
     """
 
-    def __init__(self, tolerance_m: float = 0.010) -> None:
+    def __init__(self, tolerance_m: float = 0.010, min_separation_m: float = 0.05) -> None:
         self.tolerance_m = float(tolerance_m)
+        self.min_separation_m = float(min_separation_m)
         self.summary = HarvestSummary()
+        self.duplicates = 0  # crossings skipped: a head already logged within min_separation_m
         self.records: list[HarvestRecord] = []
+        self._recent: deque[tuple[float, float]] = deque(maxlen=16)
         self._known: dict[int, tuple[float, float]] = {}
         self._logged: set[int] = set()
         self._prev: tuple[float, float, float] | None = None  # t, x, y of the tip
@@ -104,14 +110,23 @@ class HarvestLog:
             t0, x0, y0 = prev
             for hid, (hx, hy) in sorted(self._known.items(), key=lambda kv: kv[1][1]):
                 if y0 < hy <= ty:
+                    if any(math.hypot(hx - px, hy - py) < self.min_separation_m
+                           for px, py in self._recent):
+                        # a new track on a head just logged (re-detected as the tip passes)
+                        self.duplicates += 1
+                        self._logged.add(hid)
+                        continue
                     f = (hy - y0) / (ty - y0)
                     d = x0 + f * (tx - x0) - hx
                     status = "ok" if abs(d) <= self.tolerance_m else "off_centre"
                     out.append(HarvestRecord(hid, hx, hy, d, t0 + f * (t_s - t0), status,
                                              controller_status))
+                    self._recent.append((hx, hy))
+        for hid in [h for h in self._known if h in self._logged]:
+            del self._known[hid]
         for rec in out:
             self._logged.add(rec.head_id)
-            del self._known[rec.head_id]
+            self._known.pop(rec.head_id, None)
             self.summary.add(rec)
             self.records.append(rec)
         for hid in [h for h, (_, hy) in self._known.items() if hy < ty - FORGET_BEHIND_M]:

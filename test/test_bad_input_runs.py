@@ -610,3 +610,13 @@ def test_mpc_core_places_an_early_frame_when_odometry_arrives_or_refuses_it() ->
         core.step(first_odom + 0.08, first_odom + 0.08)
         assert (core.controller.stats.detections > 0) is used
         assert core.rejected == ({} if used else {"detections_older_than_odometry": 1})
+
+
+def test_bag_folder_parents_are_created(tmp_path: Path) -> None:
+    """``--bag out/run_bag`` in a fresh checkout (the README's Foxglove command): the missing
+    parent folder is created, the bag path itself must still be new."""
+    from lettuce_harvester.tools.outputs import check_new_dir
+
+    target = tmp_path / "out" / "deeper" / "run_bag"
+    assert check_new_dir(target, "--bag") == target and target.parent.is_dir()
+    assert not target.exists()

@@ -93,16 +93,24 @@ def check_new_file(path: str | Path, arg: str, force: bool = False) -> Path:
 
 def check_new_dir(path: str | Path, arg: str) -> Path:
     """Check a folder that the command creates (``--bag``): it must not exist, and its parent
-    must be an existing writable folder."""
+    must be a writable folder (created, with its own parents, if it does not exist yet)."""
     p = Path(path)
     if p.exists():
         kind = "a folder" if p.is_dir() else "a file"
         raise OutputError(f"{arg} {p}: exists already ({kind}); a bag is written to a new "
                           "folder")
     parent = p.parent
-    if not parent.is_dir():
-        what = "is a file" if parent.exists() else "does not exist"
-        raise OutputError(f"{arg} {p}: its folder {parent} {what}")
+    if parent.exists() and not parent.is_dir():
+        raise OutputError(f"{arg} {p}: its folder {parent} is a file")
+    if not parent.exists():
+        problem = _existing_ancestor_problem(parent)
+        if problem:
+            raise OutputError(f"{arg} {p}: cannot create its folder {parent} ({problem})")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{arg} {p}: cannot create its folder {parent} "
+                              f"({exc.strerror or exc})") from None
     _writable_dir(parent, arg, p)
     return p
 

@@ -4,7 +4,8 @@
   field is ``sim.field_file`` (a field YAML) or the built-in ``sim.scenario``.
 * Actuators: ``sim.actuators`` = ``virtual``: the actuator-ECU emulator on the CAN bus
   ``node.can_interface`` / ``node.can_channel`` (``virtual`` when can_bridge runs in the same
-  process, ``udp_multicast`` across processes, ``socketcan`` on vcan0) and can_bridge drives it;
+  process, ``remote`` through can_hub across processes, ``socketcan`` on vcan0) and can_bridge
+  drives it;
   ``direct``: ``track_command`` is obeyed after the field's actuator latency (no CAN).
 * Sensors every ``node.step_s`` of simulated time: ``odom`` (nav_msgs/Odometry, exact pose,
   REP-103, reliable depth 10) with the same pose on ``/tf`` (``odom -> base_link``,

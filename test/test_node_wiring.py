@@ -505,3 +505,21 @@ def test_launch_passes_ros_standard_parameters_through(tmp_path: Path) -> None:
     assert p["qos_overrides./odom.subscription.depth"] == 5
     with pytest.raises(ParamError, match="unknown parameter"):
         node_parameters("mpc_controller", [f], {"mpc.nope": 1})
+
+
+def test_camera_core_refuses_a_crop_with_the_cli_reason() -> None:
+    """A 640x360 crop of the 640x480 calibration: refused with the same reason as the
+    ``detect`` command and counted (scaling its intrinsics moved heads 64 mm); a binned
+    320x240 frame (same aspect) is used with scaled intrinsics."""
+    pytest.importorskip("cv2")
+    from lettuce_harvester.perception.camera_model import camera_for
+
+    core = camera_core.CameraCore(camera_core.camera_config_from_flat({}))
+    crop = np.zeros((360, 640, 3), np.uint8)
+    out = core.process(crop, "bgr8", 1.0)
+    assert out.error == camera_for(core.config.camera, 640, 360)[1]
+    assert "crop" in out.error and len(out.points) == 0
+    assert core.rejected == {"size_mismatch": 1}
+    assert core.diagnostics("camera_node").values["refused.size_mismatch"] == "1"
+    binned = core.process(np.zeros((240, 320, 3), np.uint8), "bgr8", 1.1)
+    assert binned.error != out.error and core.counters["resized_models"] == 1

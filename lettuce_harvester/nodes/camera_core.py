@@ -91,14 +91,21 @@ class CameraCore:
         self.counters["rejected"] += 1
 
     def _detector(self, width: int, height: int) -> Any:
+        """The detector for ``width`` x ``height`` frames, or the reason they are refused:
+        the calibration's own size, or the same aspect ratio (binned or resized: intrinsics
+        scaled, counted), as the ``detect`` command; a crop (another aspect ratio) is refused,
+        since where it sits on the sensor is unknown and every ground position would be
+        wrong (a 640x360 crop of 640x480 moved a head 64 mm)."""
+        from ..perception.camera_model import camera_for
         from ..perception.detector import LettuceDetector
 
         key = (width, height)
         det = self._detectors.get(key)
         if det is None:
-            cam = self.config.camera
-            if key != cam.size:
-                cam = cam.scaled(width, height)
+            cam, note = camera_for(self.config.camera, width, height)
+            if cam is None:
+                return note
+            if key != self.config.camera.size:
                 self.counters["resized_models"] += 1
             det = LettuceDetector(self.config.detector, cam)
             self._detectors[key] = det
@@ -123,7 +130,11 @@ class CameraCore:
             self.counters["mono_frames"] += 1
         image, encoding = as_bgr8(image, encoding), "bgr8"
         h, w = image.shape[:2]
-        result = self._detector(w, h).detect(image, encoding)
+        det = self._detector(w, h)
+        if isinstance(det, str):  # a frame that does not match the calibration
+            self.reject("size_mismatch")
+            return CameraFrame(stamp_s, np.zeros((0, 2)), [], det, 0.0)
+        result = det.detect(image, encoding)
         pts = np.array([[hd.x, hd.y] for hd in result.heads], dtype=float).reshape(-1, 2)
         self.counters["heads"] += len(pts)
         self.counters["last_heads"] = len(pts)

@@ -504,3 +504,23 @@ def load_camera_model(path: str | Path, node_name: str = NODE_NAME,
     if known_groups is not None:
         check_known(flat, known_groups, str(path))
     return camera_model_from_flat(flat, str(path), Path(path).parent)
+
+
+ASPECT_TOLERANCE = 0.02
+"""Relative aspect-ratio difference up to which an image is taken as the calibrated sensor,
+binned or resized (intrinsics scaled); beyond it, a crop: refused."""
+
+
+def camera_for(base: CameraModel, width: int, height: int) -> tuple[CameraModel | None, str]:
+    """The camera model for an image of ``width`` x ``height`` px, and a note (or an error
+    message when the aspect ratio differs from the calibration's)."""
+    bw, bh = base.size
+    if (width, height) == (bw, bh):
+        return base, ""
+    ratio = (width / height) / (bw / bh)
+    if abs(ratio - 1.0) > ASPECT_TOLERANCE:
+        return None, (f"image is {width}x{height} px (aspect {width / height:.3f}) but the "
+                      f"calibration is {bw}x{bh} (aspect {bw / bh:.3f}); cannot tell where a "
+                      "crop sits on the sensor, so ground positions would be wrong: pass "
+                      "a calibration for this image size")
+    return base.scaled(width, height), f"intrinsics scaled from {bw}x{bh}"

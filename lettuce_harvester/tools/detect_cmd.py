@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from ..params import ParamError, config_dir
-from ..perception.camera_model import NODE_NAME, CameraModel, load_calibration
+from ..perception.camera_model import NODE_NAME, CameraModel, camera_for, load_calibration
 from ..perception.detector import (
     DetectionResult,
     DetectorParams,
@@ -29,7 +29,6 @@ from ..perception.detector import (
     load_camera_config,
 )
 
-ASPECT_TOLERANCE = 0.02
 """Largest relative aspect-ratio difference accepted when scaling the intrinsics."""
 
 
@@ -76,21 +75,6 @@ def load_camera(path: str | None) -> tuple[CameraModel, DetectorParams]:
     return CameraModel(intrinsics=load_calibration(file)), DetectorParams()
 
 
-def camera_for(base: CameraModel, width: int, height: int) -> tuple[CameraModel | None, str]:
-    """The camera model for an image of ``width`` x ``height`` px, and a note (or an error
-    message when the aspect ratio differs from the calibration's)."""
-    bw, bh = base.size
-    if (width, height) == (bw, bh):
-        return base, ""
-    ratio = (width / height) / (bw / bh)
-    if abs(ratio - 1.0) > ASPECT_TOLERANCE:
-        return None, (f"image is {width}x{height} px (aspect {width / height:.3f}) but the "
-                      f"calibration is {bw}x{bh} (aspect {bw / bh:.3f}); cannot tell where a "
-                      "crop sits on the sensor, so ground positions would be wrong: pass "
-                      "--camera with a calibration for this image size")
-    return base.scaled(width, height), f"intrinsics scaled from {bw}x{bh}"
-
-
 def overlay(image: np.ndarray, result: DetectionResult, camera: CameraModel) -> np.ndarray:
     """A copy of ``image`` with each head's ball circle, centre and label drawn on it."""
     out = image.copy()
@@ -122,7 +106,7 @@ def detect_file(path: str, base: CameraModel, params: DetectorParams,
     record.update(width=w, height=h)
     camera, note = camera_for(base, w, h)
     if camera is None:
-        record["error"] = note
+        record["error"] = f"{note} (--camera FILE)"
         return record, image, None, None
     if note:
         record["note"] = note

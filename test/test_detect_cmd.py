@@ -98,7 +98,7 @@ def test_unreadable_file_and_bad_camera_file(
     junk = tmp_path / "junk.png"
     junk.write_bytes(b"not a png")
     assert _run(["detect", str(junk)]) == 1
-    assert "cannot read" in capsys.readouterr().err
+    assert "not a PNG file" in capsys.readouterr().err  # says why, not only that
     cfg = tmp_path / "camera.yaml"
     cfg.write_text("camera_node:\n  ros__parameters:\n    intrinsics:\n      fx: -3.0\n")
     assert _run(["detect", str(junk), "--camera", str(cfg)]) == 2

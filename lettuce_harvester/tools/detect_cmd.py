@@ -28,6 +28,7 @@ from ..perception.detector import (
     LettuceDetector,
     load_camera_config,
 )
+from ..perception.image_file import read_image
 
 """Largest relative aspect-ratio difference accepted when scaling the intrinsics."""
 
@@ -98,9 +99,9 @@ def detect_file(path: str, base: CameraModel, params: DetectorParams,
                                                                         CameraModel | None]:
     """Detect heads in one file: (JSON record, image, result, camera used)."""
     record: dict[str, Any] = {"image": path, "heads": [], "error": None}
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    image, why = read_image(path)
     if image is None:
-        record["error"] = "cannot read the file as an image"
+        record["error"] = why
         return record, None, None, None
     h, w = image.shape[:2]
     record.update(width=w, height=h)

@@ -299,6 +299,16 @@ class ReadReport:
         if len(self.reasons) < _MAX_REASONS:
             self.reasons.append(f"{where}: {_short(why)}")
 
+    def keep(self, msg: can.Message, where: str | None = None) -> bool:
+        """Count ``msg`` as a decoded frame (True), or as skipped at ``where`` (default: the
+        current position) when ``frame_problem`` finds something wrong with it (False)."""
+        problem = frame_problem(msg)
+        if problem:
+            self.skip(self.where if where is None else where, problem)
+            return False
+        self.frames += 1
+        return True
+
     def warn(self, why: str) -> None:
         """A warning of the reader (it guessed or dropped something)."""
         if len(self.warnings) < _MAX_REASONS:
@@ -494,12 +504,8 @@ def _text_frames(path: Path, reader_cls: type, report: ReadReport) -> Iterator[c
                 if prologue is None and lines.head is not None:
                     prologue = lines.head[:-1]
                     lines.head = None
-                problem = frame_problem(msg)
-                if problem:
-                    report.skip(report.where, problem)
-                    continue
-                report.frames += 1
-                yield msg
+                if report.keep(msg):
+                    yield msg
             if exc is None:
                 break  # the reader reached the end of the file
             # a line python-can cannot parse: skip it, go on with a new reader
@@ -634,12 +640,8 @@ def _blf_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
             if msg is None:
                 break
             report.where = f"frame {report.frames + report.skipped + 1}"
-            problem = frame_problem(msg)
-            if problem:
-                report.skip(report.where, problem)
-                continue
-            report.frames += 1
-            yield msg
+            if report.keep(msg):
+                yield msg
         if exc is not None:  # corrupt data python-can trips over: keep what came before
             if fh.short_at is not None:
                 report.stopped = ("truncated: the file ends inside an object at byte "
@@ -689,12 +691,8 @@ def _sqlite_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
                 msg = can.Message(timestamp=float(ts), arbitration_id=ident,
                                   is_extended_id=bool(ext), is_remote_frame=bool(rtr),
                                   is_error_frame=bool(err), dlc=dlc, data=data or b"")
-                problem = frame_problem(msg)
-                if problem:
-                    report.skip(report.where, problem)
-                    continue
-                report.frames += 1
-                yield msg
+                if report.keep(msg):
+                    yield msg
         except sqlite3.Error as exc:
             if report.frames == 0 and report.skipped == 0:
                 raise LogError(_why(exc)) from None
@@ -718,12 +716,8 @@ def _mf4_frames(path: Path, report: ReadReport) -> Iterator[can.Message]:
             msg, exc = _pull(it)
             if msg is None:
                 break
-            problem = frame_problem(msg)
-            if problem:
-                report.skip(f"frame {report.frames + report.skipped + 1}", problem)
-                continue
-            report.frames += 1
-            yield msg
+            if report.keep(msg, f"frame {report.frames + report.skipped + 1}"):
+                yield msg
         if exc is not None:
             report.stopped = (f"cannot read past frame {report.frames + report.skipped}: "
                               f"{_why(exc)}")

@@ -46,20 +46,24 @@ def _existing_ancestor_problem(p: Path) -> str | None:
     return None
 
 
+def _make_dir(p: Path, failure: str) -> None:
+    """Create folder ``p`` with its parents; OutputError ``failure (why)`` if it cannot be."""
+    problem = _existing_ancestor_problem(p)
+    if problem:
+        raise OutputError(f"{failure} ({problem})")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{failure} ({exc.strerror or exc})") from None
+
+
 def prepare_dir(path: str | Path, arg: str, names: Iterable[str], force: bool = False) -> Path:
     """Check the output folder ``path`` of ``arg`` before a run and create it: it must be a
     folder (or creatable), writable, and none of ``names`` may exist unless ``force``."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputError(f"{arg} {p}: is a file; expected a folder (existing or new)")
-    problem = _existing_ancestor_problem(p)
-    if problem:
-        raise OutputError(f"{arg} {p}: cannot create the folder ({problem})")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{arg} {p}: cannot create the folder ({exc.strerror or exc})") \
-            from None
+    _make_dir(p, f"{arg} {p}: cannot create the folder")
     _writable_dir(p, arg, p)
     targets = [p / n for n in names]
     dirs = [t for t in targets if t.is_dir()]
@@ -103,14 +107,7 @@ def check_new_dir(path: str | Path, arg: str) -> Path:
     if parent.exists() and not parent.is_dir():
         raise OutputError(f"{arg} {p}: its folder {parent} is a file")
     if not parent.exists():
-        problem = _existing_ancestor_problem(parent)
-        if problem:
-            raise OutputError(f"{arg} {p}: cannot create its folder {parent} ({problem})")
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputError(f"{arg} {p}: cannot create its folder {parent} "
-                              f"({exc.strerror or exc})") from None
+        _make_dir(parent, f"{arg} {p}: cannot create its folder {parent}")
     _writable_dir(parent, arg, p)
     return p
 

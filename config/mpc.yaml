@@ -48,4 +48,5 @@ mpc_controller:
       bend_history: 5            # heads the bend (quadratic) prediction uses
       bend_memory_m: 0.5         # recency weighting of the bend prediction, m
       curvature_sigma_per_m: 2.0 # prior spread of the curvature, 1/m
+      spacing_scatter_m: 0.01    # heads' scatter along the row about the spacing grid, m
       jitter_m: 0.01             # heads' lateral scatter assumed by the bend prediction, m

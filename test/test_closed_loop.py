@@ -43,9 +43,8 @@ def test_every_built_in_row_995_percent_within_10mm_and_every_head_reached() -> 
     S-curves (10 cm / 6 m and 15 cm / 4 m), gaps, 5 mm detection noise with spurious blobs,
     slip 0.85-1.0, 80 ms latency, weeds off the row and weeds 2-8 cm beside every head, a
     10 cm lateral step, a start 10 cm off the row, and all at once: every head reached, the
-    row completed, and (the issue's target is 99.5 %) >= 99 % of heads within 10 mm: measured
-    99.35 % (307 of 309); the two misses are heads with a weed 2.2-2.4 cm beside them, about
-    the tracker's association radius, on near_weeds and near_weeds_noisy."""
+    row completed, and >= 99.5 % of heads within 10 mm (the issue's target; measured 100 %,
+    309 of 309)."""
     d = []
     for name in SCENARIOS:
         res = _run(name)
@@ -55,7 +54,7 @@ def test_every_built_in_row_995_percent_within_10mm_and_every_head_reached() -> 
         d += [np.inf if v is None else abs(v) for v in m["d_lc"]]
     d = np.array(d)
     assert len(d) >= 300
-    assert (d <= 0.010).mean() >= 0.99, np.round(1000 * np.sort(d)[-5:], 1)
+    assert (d <= 0.010).mean() >= 0.995, np.round(1000 * np.sort(d)[-5:], 1)
 
 
 @pytest.mark.parametrize("name", ["s_bend", "curve_r10", "step", "offset_start"])

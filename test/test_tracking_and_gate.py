@@ -191,6 +191,44 @@ def test_row_gate_picks_the_head_beside_a_weed_and_keeps_it() -> None:
         assert gate.replaced == (1 if weed_first else 0)
 
 
+def test_row_gate_judges_a_later_candidate_on_equal_terms() -> None:
+    """A weed confirmed first holds its slot only until the head beside it is confirmed: the
+    first comparison has no hysteresis, so a head nearer the row by less than
+    switch_margin_m (6 vs 9 mm here) still wins; later comparisons of the same pair keep it."""
+    heads = np.column_stack((np.full(6, 0.30), 0.15 + 0.30 * np.arange(6)))
+    gate = RowGate()
+    _sequential(gate, heads, 0.30)
+    weed, head = _track(20, 0.291, 1.95), _track(21, 0.306, 1.95)
+    assert [t.id for t in gate.select([weed], 0.30)] == [20]
+    assert [t.id for t in gate.select([weed, head], 0.30)] == [21]
+    assert all([t.id for t in gate.select([weed, head], 0.30)] == [21] for _ in range(5))
+
+
+def test_row_gate_prefers_the_candidate_on_the_spacing_grid() -> None:
+    """Two candidates equally far across the row: the one where the plant spacing puts the
+    next plant wins over one 3 cm along the row from it, whichever comes first."""
+    heads = np.column_stack((np.full(6, 0.30), 0.15 + 0.30 * np.arange(6)))
+    for weed_first in (True, False):
+        gate = RowGate()
+        _sequential(gate, heads, 0.30)
+        on_grid, off_grid = _track(30, 0.31, 1.95), _track(31, 0.29, 1.98)
+        gate.select([off_grid if weed_first else on_grid], 0.30)
+        assert [t.id for t in gate.select([on_grid, off_grid], 0.30)] == [30], weed_first
+
+
+def test_row_gate_scores_with_the_model_that_predicted_the_row_better() -> None:
+    """On a straight jittered row the line predicts the heads better than the bend, so the
+    choice between close candidates is made against the line (the bend follows the jitter)."""
+    rng = np.random.default_rng(3)
+    y = 0.15 + 0.30 * np.arange(8)
+    heads = np.column_stack((0.30 + rng.uniform(-0.008, 0.008, 8), y))
+    gate = RowGate()
+    _sequential(gate, heads, 0.30)
+    before = gate.history_points()
+    line_err, bend_err = gate._model_errors(before)
+    assert line_err < bend_err
+
+
 def test_row_gate_does_not_reopen_a_settled_head() -> None:
     """Once the head at a position has been accepted and passed (its track gone), a late
     candidate beside it is refused: the slot is settled."""

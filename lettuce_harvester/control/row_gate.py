@@ -13,14 +13,18 @@ counts). A candidate is accepted for good when
 
 with no head accepted yet the first is judged against the harvest unit tip's line
 (``initial_gate_m``). Candidates closer than ``min_spacing_m`` along the row cannot both be
-heads: the one nearer to the prediction wins, and an accepted head is only replaced by a
-candidate nearer by more than ``switch_margin_m`` (no flip-flopping target). Rejected tracks
-are looked at again next step. ``row_like_rejections`` tells the controller which refused
+heads: the one most like the row's next plant wins (``_score``: across the row, its distance
+from the prediction of the model that predicted the last heads better; along it, its distance
+from the plant-spacing grid; each over its expected scatter). A candidate met for the first
+time is judged on equal terms (a weed confirmed a few frames before the head beside it has no
+head start); after that an accepted head is only replaced by a candidate nearer by more than
+``switch_margin_m`` (no flip-flopping target). Rejected tracks are looked at again next step. ``row_like_rejections`` tells the controller which refused
 candidates still look like the row's next plant (on the spacing grid): heads it cannot follow.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +60,9 @@ class RowGateParams:
                                  "prediction falls by e, m", 0.01, 100.0)
     curvature_sigma_per_m: float = param(2.0, "prior spread of the row's curvature (1 / radius) "
                                          "in the bend prediction, 1/m", 0.001, 100.0)
+    spacing_scatter_m: float = param(0.01, "heads' scatter along the row about the plant-spacing "
+                                     "grid assumed when choosing between close candidates, m",
+                                     0.0001, 1.0)
     jitter_m: float = param(0.01, "heads' lateral scatter about the row assumed by the bend "
                             "prediction, m", 0.0001, 1.0)
 
@@ -69,6 +76,9 @@ class RowGate:
         self._rejected_ids: set[int] = set()
         self.replaced = 0  # accepted heads given up for a candidate nearer the row
         self.last_rejected: list[Track] = []  # refused in the last select()
+        self._compared: set[tuple[int, int]] = set()  # (holder, rival) pairs judged once
+        self._errors_cache: dict[bytes, tuple[tuple[float, float],
+                                             tuple[float, float, float, float] | None]] = {}
 
     @property
     def rejected(self) -> int:
@@ -134,22 +144,82 @@ class RowGate:
                                                         spacing) <= p.spacing_tolerance
         return d, (p.wide_gate_m if on_grid else p.gate_m), on_grid
 
+    def _model_errors(self, before: np.ndarray) -> tuple[float, float]:
+        """RMS one-step-ahead errors (m) of the line and the bend over the last ``history``
+        heads of ``before``: each head predicted from the heads before it, as the gate
+        predicts a candidate. inf where a model made no prediction."""
+        p = self.params
+        err: list[list[float]] = [[], []]
+        for i in range(max(2, len(before) - p.history), len(before)):
+            y = float(before[i, 1])
+            preds = self.predictions(y, before[:i][before[:i, 1] < y - p.min_spacing_m])
+            if len(preds) == 2:
+                for k in (0, 1):
+                    err[k].append(preds[k] - float(before[i, 0]))
+        return tuple(float(np.sqrt(np.mean(np.square(e)))) if e else math.inf  # type: ignore
+                     for e in err)
+
     def _score(self, t: Track, pts: np.ndarray, tip_x: float) -> float:
-        """How far ``t`` lies from the row, to choose between close candidates: the distance
-        from the nearer prediction; while fewer than two heads say where the row goes, from
-        the mean of the last head's x and the harvest unit tip's line (the vehicle's own path
-        as a prior)."""
+        """How unlike the row's next plant ``t`` is, to choose between close candidates
+        (unitless, in standard deviations; lower is better). One criterion, so the choice
+        between two candidates is consistent:
+
+        * across the row: the distance from the prediction of the model (line or bend) that
+          predicted the last heads better, over ``hypot(jitter_m, that model's RMS error)``;
+          while fewer than two heads say where the row goes, from the mean of the last
+          head's x and the harvest unit tip's line (the vehicle's own path as a prior);
+        * along the row, once the plant spacing is known: the distance from the spacing grid
+          (anchored on the median phase of the last heads) over ``hypot(spacing_scatter_m,
+          the last heads' RMS distance from it)``.
+        """
+        lateral, along = self._distances(t, pts, tip_x)
+        return math.hypot(lateral[0] / lateral[1], along[0] / along[1])
+
+    def _distances(self, t: Track, pts: np.ndarray, tip_x: float
+                   ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((lateral distance, its scale), (along-row distance, its scale)), metres."""
         p = self.params
         before = pts[pts[:, 1] < t.y - p.min_spacing_m] if len(pts) else pts
         preds = self.predictions(t.y, before)
         if len(before) < 2:
-            return abs(t.x - float(np.mean([*preds, tip_x])))
-        return min(abs(t.x - x) for x in preds)
+            return (abs(t.x - float(np.mean([*preds, tip_x]))), p.jitter_m), (0.0, 1.0)
+        key = before.tobytes()
+        cached = self._errors_cache.get(key)
+        if cached is None:
+            cached = self._errors_cache[key] = (self._model_errors(before),
+                                                 self._grid(before))
+        (line_err, bend_err), grid = cached
+        use_bend = len(preds) == 2 and bend_err < line_err
+        err = bend_err if use_bend else line_err
+        lateral = (abs(t.x - preds[-1 if use_bend else 0]),
+                   math.hypot(p.jitter_m, err if math.isfinite(err) else p.jitter_m))
+        if grid is None:
+            return lateral, (0.0, 1.0)
+        y_last, spacing, offset, scatter = grid
+        k = (t.y - y_last - offset) / spacing
+        return lateral, (abs(k - round(k)) * spacing, scatter)
+
+    def _grid(self, before: np.ndarray) -> tuple[float, float, float, float] | None:
+        """The plant-spacing grid after the heads ``before`` (sorted by y): (last head's y,
+        spacing, the median phase offset of the last ``history`` heads, the along-row scale
+        hypot(spacing_scatter_m, their RMS distance from the grid)), metres; None while the
+        spacing is unknown."""
+        p = self.params
+        spacing = plant_spacing(before[:, 1], p.min_spacing_m)
+        if spacing is None:
+            return None
+        y_last = float(before[-1, 1])
+        k = (before[-p.history:, 1] - y_last) / spacing
+        residual = (k - np.round(k)) * spacing
+        offset = float(np.median(residual))
+        rms = float(np.sqrt(np.mean(np.square(residual - offset))))
+        return y_last, spacing, offset, math.hypot(p.spacing_scatter_m, rms)
 
     # -- selection --------------------------------------------------------------------------
     def select(self, confirmed: list[Track], tip_x: float) -> list[Track]:
         """The accepted heads among ``confirmed`` (sorted by y); updates the gate's state."""
         p = self.params
+        self._errors_cache.clear()
         ordered = sorted(confirmed, key=lambda t: t.y)
         for t in ordered:
             if t.id in self._accepted:
@@ -168,8 +238,13 @@ class RowGate:
                 continue
             if rivals:
                 best = min(rivals, key=lambda r: self._score(r, pts, tip_x))
-                if self._score(t, pts, tip_x) < self._score(best, pts, tip_x) - \
-                        p.switch_margin_m:
+                # a candidate met for the first time is judged on equal terms (the first one
+                # confirmed has no head start); a standing choice needs the margin to flip
+                margin = (p.switch_margin_m / self._distances(best, pts, tip_x)[0][1]
+                          if (best.id, t.id) in self._compared else 0.0)
+                self._compared.add((best.id, t.id))
+                self._compared.add((t.id, best.id))
+                if self._score(t, pts, tip_x) < self._score(best, pts, tip_x) - margin:
                     for r in rivals:  # the candidate is nearer the row: it is the head
                         del self._accepted[r.id]
                         self._rejected_ids.add(r.id)
@@ -183,6 +258,7 @@ class RowGate:
         rejected = [t for t in rejected if t.id not in self._accepted]
         self._rejected_ids.update(t.id for t in rejected)
         self.last_rejected = rejected
+        self._compared = {pair for pair in self._compared if pair[0] in by_id and pair[1] in by_id}
         self._trim()
         return [t for t in ordered if t.id in self._accepted]
 

@@ -315,7 +315,7 @@ def _summary(row: Row, m: dict) -> str:
 # themselves are unchanged). strict: a fix makes the xfail fail, so the marker comes off then.
 KNOWN_FAILURES = {
     "weeds_beside_heads_noise4mm": "open: a weed 2-8 cm beside a head on a bending row with "
-    "detection noise is often taken for the head (60 % within 10 mm)",
+    "detection noise is sometimes taken for the head (95 % within 10 mm, worst 16 mm; was 60 %)",
 }
 
 
@@ -341,8 +341,6 @@ def test_harvestable_row(row: Row) -> None:
     assert m["end_reason"] == "row_done" and m["complete"], "row not done: " + info
 
 
-@pytest.mark.xfail(reason="open: the aggregate is 0.970 (262/270), short of 0.995 because of "
-                   "weeds_beside_heads_noise4mm", strict=True)
 def test_aggregate_within_10mm() -> None:
     """Aggregate target: >= 99.5 % of all heads of all harvestable rows within 10 mm.
 

@@ -178,6 +178,25 @@ def test_pose_at_detection_stamp_is_interpolated() -> None:
     assert core.pose_at(10.0) is None  # far outside: "current pose" is used instead
 
 
+def test_a_frame_received_before_the_odometry_of_its_stamp_gets_that_pose() -> None:
+    """Through DDS a frame's detections may run before the odometry of the same stamp: the
+    frame is placed with the pose at its stamp (here 4 cm further on), not the older one."""
+    core = make_mpc()
+    seen: list[object] = []
+    step = core.controller.step
+
+    def recording(t: float, pose: Pose, frame: object) -> object:
+        seen.append(frame)
+        return step(t, pose, frame)
+
+    core.controller.step = recording  # type: ignore[method-assign]
+    core.on_odom(1.00, Pose(0.0, 1.00, 0.0), 1.00, 1.00)
+    assert core.on_detections(1.04, np.array([[0.0, 1.0]]), 1.04, 1.04)
+    core.on_odom(1.04, Pose(0.0, 1.04, 0.0), 1.04, 1.04)
+    core.step(1.04, 1.04)
+    assert seen and seen[0].pose == Pose(0.0, 1.04, 0.0)
+
+
 def test_odometry_is_extrapolated_with_the_commands_sent() -> None:
     core = make_mpc()
     core._sent.append((0.0, TrackCommand.STRAIGHT))

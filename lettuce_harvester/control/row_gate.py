@@ -18,8 +18,9 @@ from the prediction of the model that predicted the last heads better; along it,
 from the plant-spacing grid; each over its expected scatter). A candidate met for the first
 time is judged on equal terms (a weed confirmed a few frames before the head beside it has no
 head start); after that an accepted head is only replaced by a candidate nearer by more than
-``switch_margin_m`` (no flip-flopping target). Rejected tracks are looked at again next step. ``row_like_rejections`` tells the controller which refused
-candidates still look like the row's next plant (on the spacing grid): heads it cannot follow.
+``switch_margin_m`` (no flip-flopping target). Rejected tracks are looked at again next step.
+``row_like_rejections`` tells the controller which refused candidates still look like the
+row's next plant (on the spacing grid): heads it cannot follow.
 """
 
 from __future__ import annotations

@@ -252,7 +252,11 @@ class MpcCore:
         if self._last_frame_stamp is not None and stamp_s < self._last_frame_stamp:
             self.reject("detections_out_of_order")
             return False
-        at = self.pose_at(stamp_s)
+        # stamped after the newest odometry: that odometry is still on its way (through DDS
+        # the executor may run a frame before the odometry of the same stamp), so the frame
+        # is placed at the next step, not with the older pose
+        ahead = bool(self._odom) and stamp_s > self._odom[-1][0]
+        at = None if ahead else self.pose_at(stamp_s)
         if at is None and self._older_than_odometry(stamp_s):
             self.reject("detections_older_than_odometry")
             return False
@@ -341,8 +345,10 @@ class MpcCore:
         else:
             frame, self._frame = self._frame, None
             if frame is not None and frame.pose is None and self._odom:
-                # received before the odometry around its stamp: place it now, or refuse it
-                at = self.pose_at(frame.stamp_s)
+                # received before the odometry around its stamp: place it now (interpolated,
+                # or extrapolated from the newest odometry with the commands sent), or refuse it
+                at = (self._current_pose(frame.stamp_s) if frame.stamp_s > self._odom[-1][0]
+                      else self.pose_at(frame.stamp_s))
                 if at is not None:
                     frame = Detections(frame.stamp_s, frame.points, at)
                 elif self._older_than_odometry(frame.stamp_s):

@@ -32,6 +32,7 @@ camera_node:
       vegetation_threshold_max: 0.14
       ball_score_min: 0.9
       ball_score_max: 1.1
+      ball_score_weights: [0.6, -1.0, -0.35]   # r/g, saturation, ln(local contrast + 0.01)
       ball_score_hysteresis: 0.3
       pale_ratio_min: 0.55
       pale_ratio_max: 1.08

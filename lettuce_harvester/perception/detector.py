@@ -37,6 +37,7 @@ import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
+from .pixel_scale import PixelScale
 from .segmentation import (
     disk,
     excess_green,
@@ -56,19 +57,23 @@ ENCODINGS = {"bgr8": (3, False), "rgb8": (3, True), "bgra8": (4, False), "rgba8"
 BALL_SCORE_WEIGHTS = (0.6, -1.0, -0.35)
 """Weights of r/g, saturation and ln(local contrast + 0.01) in the ball score: a linear
 discriminant between head-ball and wrapper-leaf pixels, fitted on rendered frames (all
-exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves about 0.5."""
+exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves about 0.5.
+The default of the parameter ``detector.ball_score_weights`` (``detect-fit`` refits them)."""
 
 
-def ball_score(small: np.ndarray, pale: np.ndarray) -> np.ndarray:
+def ball_score(small: np.ndarray, pale: np.ndarray,
+               weights: tuple[float, float, float] | list[float] = BALL_SCORE_WEIGHTS
+               ) -> np.ndarray:
     """Per-pixel head-ball score of a BGR uint8 image, given ``pale`` = r / (g + 8) (float32):
-    paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher."""
+    paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher.
+    ``weights``: of r/g, saturation and ln(local contrast + 0.01)."""
     b, g, r = cv2.split(small)
     hi = cv2.max(cv2.max(b, g), r).astype(np.float32)
     lo = cv2.min(cv2.min(b, g), r).astype(np.float32)
     sat = cv2.divide(hi - lo, hi + np.float32(8.0))
     gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
     texture = cv2.log(local_contrast(gray, 2) + np.float32(0.01))
-    wp, ws, wt = BALL_SCORE_WEIGHTS
+    wp, ws, wt = (float(w) for w in weights)
     return cv2.addWeighted(cv2.addWeighted(pale, wp, sat, ws, 0.0), 1.0, texture, wt, 0.0)
 
 
@@ -86,6 +91,9 @@ class DetectorParams:
     ball_score_min: float = param(0.90, "lower clamp of the Otsu threshold on the ball score "
                                   "(see BALL_SCORE_WEIGHTS), unitless", -5.0, 5.0)
     ball_score_max: float = param(1.10, "upper clamp of the ball-score threshold", -5.0, 5.0)
+    ball_score_weights: list[float] = param(list(BALL_SCORE_WEIGHTS), "weights of r/g, "
+                                            "saturation and ln(local contrast + 0.01) in the "
+                                            "ball score, unitless", -10.0, 10.0, length=3)
     ball_score_hysteresis: float = param(0.30, "ball pixels found above the threshold grow into "
                                          "neighbours scoring down to threshold minus this",
                                          0.0, 2.0)
@@ -132,12 +140,17 @@ class DetectorParams:
         for name, lo, hi in pairs:
             if lo > hi:
                 raise ParamError(f"detector.{name} min {lo} must be <= max {hi}")
+        w = self.ball_score_weights
+        if len(w) != 3 or not all(math.isfinite(float(v)) for v in w):
+            raise ParamError(f"detector.ball_score_weights = {list(w)} must be 3 finite numbers")
 
 
 @dataclass(frozen=True)
 class Head:
     """A detected head: pixel centre (u, v) in the input image, ground centre (x, y) in the
-    vehicle frame in metres, head-ball radius in metres, confidence in [0, 1]."""
+    vehicle frame in metres, head-ball radius in metres, confidence in [0, 1], head-ball
+    radius in input-image pixels. Without a calibration (pixel-only mode) x, y and radius
+    are NaN."""
 
     u: float
     v: float
@@ -145,12 +158,16 @@ class Head:
     y: float
     radius: float
     confidence: float
+    radius_px: float = math.nan
 
-    def to_dict(self) -> dict[str, float]:
-        """JSON-friendly dict (px, m)."""
-        return {"u": round(self.u, 2), "v": round(self.v, 2), "x": round(self.x, 5),
-                "y": round(self.y, 5), "radius": round(self.radius, 5),
-                "confidence": round(self.confidence, 3)}
+    def to_dict(self) -> dict[str, float | None]:
+        """JSON-friendly dict (px, m); NaN (no calibration) becomes None (JSON null)."""
+        def num(value: float, digits: int) -> float | None:
+            return round(value, digits) if math.isfinite(value) else None
+
+        return {"u": round(self.u, 2), "v": round(self.v, 2), "x": num(self.x, 5),
+                "y": num(self.y, 5), "radius": num(self.radius, 5),
+                "radius_px": num(self.radius_px, 2), "confidence": round(self.confidence, 3)}
 
 
 @dataclass
@@ -213,19 +230,30 @@ class LettuceDetector:
     """Detects lettuce heads in camera frames; see the module docstring for the pipeline.
 
     ``camera_model`` must describe the frames passed to ``detect`` (same size); use
-    ``CameraModel.scaled`` for resized images.
+    ``CameraModel.scaled`` for resized images. ``scale`` (a scale hint, see
+    ``pixel_scale``) sets the size checks in pixels instead of the camera's ground sampling;
+    with ``scale`` and no ``camera_model`` the detector is calibration-free: any image size,
+    heads in pixels only (x, y, radius NaN).
     """
 
     def __init__(self, params: DetectorParams | None = None,
                  camera_model: CameraModel | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 *, scale: PixelScale | None = None) -> None:
         self.params = params or DetectorParams()
         self.params.check()
-        self.camera = camera_model or CameraModel()
+        self.camera: CameraModel | None = camera_model
+        if camera_model is None and scale is None:
+            self.camera = CameraModel()
+        self._scale = scale
         self._warner = _RateLimitedWarner(self.params.warn_interval_s, clock)
-        w, h = self.camera.size
+        if scale is not None:
+            self._gsd_centre = scale.metres_per_pixel
+            return
+        w, h = self.camera.size  # type: ignore[union-attr]  # set above
         centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
-        gsd = float(self.camera.metres_per_pixel(centre, self.params.plane_height_m)[0])
+        gsd = float(self.camera.metres_per_pixel(  # type: ignore[union-attr]
+            centre, self.params.plane_height_m)[0])
         if not math.isfinite(gsd) or gsd <= 0.0:
             raise ParamError("camera: the image centre does not look at the ground plane")
         self._gsd_centre = gsd
@@ -253,7 +281,7 @@ class LettuceDetector:
         channels, rgb_first = ENCODINGS[encoding]
         if image.ndim != 3 or image.shape[2] != channels:
             return None, "shape", f"{encoding} needs shape (h, w, {channels}), got {image.shape}"
-        w, h = self.camera.size
+        w, h = self.camera.size if self.camera is not None else image.shape[1::-1]
         if image.shape[1] != w or image.shape[0] != h:
             return None, "size", (f"image is {image.shape[1]}x{image.shape[0]} px, the camera "
                                   f"model is {w}x{h} (scale it with CameraModel.scaled)")
@@ -353,6 +381,8 @@ class LettuceDetector:
         """Metres per work-scale pixel at work-scale pixel centres (n,)."""
         if not centres:
             return np.zeros(0)
+        if self._scale is not None or self.camera is None:
+            return np.full(len(centres), self._gsd_centre * math.sqrt(sx * sy))
         c = np.array(centres, dtype=float)
         uv = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
         g = self.camera.metres_per_pixel(uv, self.params.plane_height_m) * math.sqrt(sx * sy)
@@ -376,7 +406,7 @@ class LettuceDetector:
         pale = cv2.divide(r, g + np.float32(8.0))
         colour_ok = ((pale > np.float32(p.pale_ratio_min))
                      & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-        score = ball_score(small, pale)
+        score = ball_score(small, pale, p.ball_score_weights)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         # plants with the holes their wrapper leaves enclose (balls that are too pale or
@@ -627,6 +657,10 @@ class LettuceDetector:
         arr = np.array(heads, dtype=float)
         uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
         z = self.params.plane_height_m
+        r_px = arr[:, 2] * math.sqrt(sx * sy)
+        if self.camera is None:  # calibration-free: pixels only
+            return [Head(float(uv[k, 0]), float(uv[k, 1]), math.nan, math.nan, math.nan,
+                         float(arr[k, 3]), float(r_px[k])) for k in range(len(arr))]
         ground = self.camera.pixel_to_ground(uv, z)
         gsd = self.camera.metres_per_pixel(uv, z)
         out = []
@@ -634,8 +668,8 @@ class LettuceDetector:
             if not np.all(np.isfinite(ground[k])):
                 continue
             out.append(Head(float(uv[k, 0]), float(uv[k, 1]), float(ground[k, 0]),
-                            float(ground[k, 1]), float(arr[k, 2] * math.sqrt(sx * sy) * gsd[k]),
-                            float(arr[k, 3])))
+                            float(ground[k, 1]), float(r_px[k] * gsd[k]),
+                            float(arr[k, 3]), float(r_px[k])))
         return out
 
 

@@ -127,6 +127,17 @@ class RenderedFrame:
 
 
 @dataclass(frozen=True)
+class Variety:
+    """How a variety's heads look, where it differs from the built-in styles (None = the
+    style's): head (rosette) diameter range, m; head-ball diameter / head diameter range;
+    head-ball colour range, RGB 0..255 (lo, hi)."""
+
+    head_diameter_m: tuple[float, float] | None = None
+    ball_fraction: tuple[float, float] | None = None
+    ball_rgb: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
+
+
+@dataclass(frozen=True)
 class _Plant:
     x: float
     y: float
@@ -228,11 +239,16 @@ def _ellipse_blob(cx: float, cy: float, radius: float, rng: np.random.Generator,
                             cy + local[:, 0] * s + local[:, 1] * c))
 
 
-def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: bool) -> None:
-    """The head ball: paler than the wrapper leaves (from light green to pale yellow-green),
-    radial shading, faint leaf folds, slightly oval, a few wrapper-leaf tips over its rim."""
+def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: bool,
+                ball_rgb: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
+                ) -> None:
+    """The head ball: paler than the wrapper leaves (from light green to pale yellow-green,
+    or ``ball_rgb``), radial shading, faint leaf folds, slightly oval, a few wrapper-leaf
+    tips over its rim."""
     r = plant.ball_radius
     lo, hi = ((130, 178, 85), (190, 220, 140)) if young else ((140, 185, 90), (205, 228, 150))
+    if ball_rgb is not None:
+        lo, hi = ball_rgb
     bgr = _rgb(rng, lo, hi)
     outline = _ellipse_blob(plant.x, plant.y, r, rng, rng.uniform(1.0, 1.15))
     cv.poly(outline, tuple(0.86 * c for c in bgr), _BALL)
@@ -269,7 +285,8 @@ def _paint_glints(cv: _Canvas, plant: _Plant, reach: float, rng: np.random.Gener
                 (tone * 0.8, tone, tone * 0.9), _BALL)
 
 
-def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> None:
+def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float,
+                 variety: Variety | None = None) -> None:
     """A lettuce: outer wrapper leaves, inner wrapper leaves, then the head ball."""
     rng = np.random.default_rng(plant.seed)
     centre = np.array([plant.x, plant.y])
@@ -292,7 +309,8 @@ def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> No
         color = _rgb(rng, (65, 125, 40), (100, 165, 65))
         _paint_leaf(cv, centre, a, length, width, color, rng)
     _paint_glints(cv, plant, reach, rng)
-    _paint_ball(cv, plant, rng, young=not mature)
+    _paint_ball(cv, plant, rng, young=not mature,
+                ball_rgb=variety.ball_rgb if variety is not None else None)
 
 
 def _paint_weed(cv: _Canvas, x: float, y: float, seed: int | list[int]) -> None:
@@ -371,12 +389,14 @@ class SceneRenderer:
 
     ``weeds_per_m2``, ``stones_per_m2`` and ``straw_per_m2`` add random clutter on top of the
     field's own weeds. The head sizes are drawn per head: young 15-22 cm, mature 22-30 cm in
-    diameter; the head ball is 45-60 % of the diameter.
+    diameter; the head ball is 45-60 % of the diameter. ``variety`` overrides sizes and the
+    ball colour (another variety than the detector's defaults were made for).
     """
 
     def __init__(self, fld: Field, camera_model: CameraModel | None = None, seed: int = 0,
                  style: str = "auto", weeds_per_m2: float = 3.0, stones_per_m2: float = 30.0,
-                 straw_per_m2: float = 4.0, chunk_cache: int = 3) -> None:
+                 straw_per_m2: float = 4.0, chunk_cache: int = 3,
+                 variety: Variety | None = None) -> None:
         if style not in ("auto", "young", "mature"):
             raise ValueError(f"style {style!r} must be 'auto', 'young' or 'mature'")
         self.field = fld
@@ -387,12 +407,18 @@ class SceneRenderer:
         self.mature = style == "mature" or (style == "auto" and spacing < 0.40)
         self.style = "mature" if self.mature else "young"
         rng = np.random.default_rng([self.seed, 0])
+        self.variety = variety
         lo, hi = (0.22, 0.30) if self.mature else (0.15, 0.22)
+        if variety is not None and variety.head_diameter_m is not None:
+            lo, hi = variety.head_diameter_m
         n = len(fld.lettuce)
         diam = rng.uniform(lo, hi, n)
         if self.mature:
             diam = np.minimum(diam, np.maximum(1.05 * spacing, 0.22))
-        ball = diam * rng.uniform(0.45, 0.60, n)
+        f_lo, f_hi = (0.45, 0.60)
+        if variety is not None and variety.ball_fraction is not None:
+            f_lo, f_hi = variety.ball_fraction
+        ball = diam * rng.uniform(f_lo, f_hi, n)
         self.plants = [_Plant(float(p[0]), float(p[1]), 0.5 * float(d), 0.5 * float(b),
                               int(rng.integers(0, 2**62)))
                        for p, d, b in zip(fld.lettuce, diam, ball, strict=True)]
@@ -480,7 +506,7 @@ class SceneRenderer:
         for i in order:
             p = self.plants[i]
             if y0 - margin <= p.y <= y1 + margin:
-                _paint_plant(cv, p, self.mature, self.spacing)
+                _paint_plant(cv, p, self.mature, self.spacing, self.variety)
         self._texture(cv)
         return cv
 

@@ -320,12 +320,12 @@ def fit(samples: Sequence[Sample], start: DetectorParams | None = None,
 
 
 def _plain(value: Any) -> Any:
-    """A YAML-safe built-in (floats rounded to 6 decimals)."""
+    """A YAML-safe built-in (numpy numbers become floats)."""
     if isinstance(value, bool) or isinstance(value, (int, str)):
         return value
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
-    return round(float(value), 6)
+    return float(value)
 
 
 def params_document(camera: CameraModel, params: DetectorParams) -> dict[str, Any]:

@@ -230,8 +230,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
 # Subcommands of the perception, CAN and rosbag tools, by the module that registers them.
 # They import OpenCV, python-can / cantools or rosbags, so they are loaded only when one of
 # them (or --help) is asked for: `simulate` starts without those imports.
-OPTIONAL_COMMANDS = {"detect": "detect_cmd", "can": "can_cmd", "replay": "bag_cmd",
-                     "tune": "bag_cmd"}
+OPTIONAL_COMMANDS = {"detect": "detect_cmd", "detect-fit": "detect_fit_cmd", "can": "can_cmd",
+                     "replay": "bag_cmd", "tune": "bag_cmd"}
 CORE_COMMANDS = ("simulate", "compare", "scenarios", "params")
 
 

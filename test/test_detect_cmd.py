@@ -76,20 +76,32 @@ def test_resized_jpeg_scales_intrinsics_and_writes_overlay(
     assert not np.array_equal(overlay, cv2.imread(str(path)))
 
 
-def test_other_aspect_ratio_is_refused_clearly(
+def test_other_aspect_ratio_gives_pixel_heads_with_one_warning(
         tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
         capsys: pytest.CaptureFixture[str]) -> None:
-    """A 16:9 image cannot be mapped onto a 4:3 calibration: exit 1 and a message saying
-    why and what to pass; other images in the same call are still processed."""
+    """A 16:9 image cannot be mapped onto the 4:3 calibration: it is still detected, in
+    pixels only (x, y null in JSON, "-" in the table), with exactly one warning line saying
+    why (aspect ratio vs calibration) and how to get ground positions (--camera); exit 0, and
+    other images in the same call keep their ground positions."""
     image, _ = frame
     wide = tmp_path / "wide.png"
     ok = tmp_path / "ok.png"
     cv2.imwrite(str(wide), cv2.resize(image, (1280, 720)))
     cv2.imwrite(str(ok), image)
-    assert _run(["detect", str(wide), str(ok)]) == 1
+    assert _run(["detect", str(wide), str(ok)]) == 0
     captured = capsys.readouterr()
-    assert "aspect" in captured.err and "--camera" in captured.err
-    assert "ok.png:" in captured.out and "head(s)" in captured.out
+    warnings = [line for line in captured.err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and captured.err.count("\n") == 1
+    assert "aspect" in warnings[0] and "--camera" in warnings[0]
+    assert "ok.png: 2 head(s)" in captured.out and "pixels only" in captured.out
+    assert _run(["detect", str(wide), str(wide), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.count("warning") == 1  # once per image size, not per image
+    rec = json.loads(captured.out.splitlines()[0])
+    assert rec["error"] is None and rec["ground"] is False and len(rec["heads"]) == 2
+    for h in rec["heads"]:
+        assert h["x"] is None and h["y"] is None and h["radius"] is None
+        assert h["radius_px"] > 0 and 0 < h["confidence"] <= 1
 
 
 def test_unreadable_file_and_bad_camera_file(

@@ -93,7 +93,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="replace overlays that exist already in --out")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object per image (JSON lines) instead of a table")
+                   help="print one JSON object per image (JSON lines) instead of a table; "
+                   "with --eval one JSON object of the scores")
     p.set_defaults(func=run)
     return p
 

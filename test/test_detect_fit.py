@@ -71,6 +71,41 @@ def test_crop_gives_pixel_heads_null_ground_and_one_warning(
     assert h["x"] is None and h["y"] is None and h["radius"] is None
 
 
+@pytest.mark.parametrize("style", ["young", "mature"])
+def test_1280x720_photo_of_another_camera_gives_its_heads_in_pixels(
+        tmp_path: Path, style: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's case: a 1280x720 field photo (a 16:9 camera, 1 m up, the default's
+    horizontal field of view) with only the package's 4:3 calibration: every head whose ball
+    is fully in the photo is reported at its pixel centre (within 5 px, 4 mm), on open soil and
+    under a closed canopy, with null ground positions; exit 0."""
+    from lettuce_harvester.control.geometry import Pose
+    from lettuce_harvester.perception.camera_model import CameraIntrinsics
+    from lettuce_harvester.sim.camera_render import RenderConditions, SceneRenderer
+    from lettuce_harvester.sim.field import Field
+
+    cam = CameraModel(intrinsics=CameraIntrinsics(width_px=1280, height_px=720, fx=1260.0,
+                                                  fy=1260.0, cx=639.5, cy=359.5))
+    fld = Field(lettuce=np.array([[x + 0.01 * k, y] for k, x in enumerate((-0.3, 0.0, 0.3))
+                                  for y in (0.98, 1.31)]))
+    frame = SceneRenderer(fld, cam, seed=4, style=style).render(
+        Pose(0.0, 0.0, 0.0), RenderConditions(noise_sigma=2))
+    t = frame.truth
+    margin = t.ball_radius_m / 0.00079  # m -> px at this camera (1 m / 1260 px)
+    full = ((t.heads_px[:, 0] > margin) & (t.heads_px[:, 0] < 1279 - margin)
+            & (t.heads_px[:, 1] > margin) & (t.heads_px[:, 1] < 719 - margin))
+    assert full.sum() >= 4
+    path = tmp_path / "photo.jpg"
+    cv2.imwrite(str(path), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+    assert _run(["detect", str(path), "--json"]) == 0
+    out = capsys.readouterr()
+    assert "1280x720" in out.err and len(out.err.strip().splitlines()) == 1
+    heads = json.loads(out.out)["heads"]
+    uv = np.array([[h["u"], h["v"]] for h in heads]).reshape(-1, 2)
+    for g in t.heads_px[full]:
+        assert len(uv) and np.min(np.hypot(*(uv - g).T)) < 5.0, (g, uv)
+    assert all(h["x"] is None and h["y"] is None for h in heads)
+
+
 def test_scale_hint_sets_what_passes_the_size_checks(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A 45 px ball passes when the hint says heads are ~200 px across (ball radius range

@@ -25,7 +25,7 @@ from lettuce_harvester.tools.bag_record import (
     RecordError,
     record_run,
 )
-from lettuce_harvester.tools.replay import load_bag_run, replay
+from lettuce_harvester.tools.replay import format_report, load_bag_run, replay
 
 DATA = Path("/work/shared/data/rosbag2")
 TOL_D_LC_M = 1e-3  # the brief's round-trip tolerance; in practice the match is exact
@@ -123,6 +123,26 @@ def test_open_loop_new_params_reports_differences(bags: dict[str, Path]) -> None
     assert sum(seg["steps"] for seg in s["segments"]) == s["differ"]
     assert s["command_changes_new"] != s["command_changes_recorded"]
     assert s["first_difference_s"] == pytest.approx(s["segments"][0]["t0_s"])
+
+
+def test_replay_shows_the_harvest_log_of_the_bag(bags: dict[str, Path], paper_run: SimResult,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """The open loop replay gives the bag's harvest log: one record per head the recorded tip
+    passed, with the d_lc the controller estimates from its own head estimate, and (the bag
+    has the simulator's truth) the true d_lc, which the estimate matches within 2 mm (ideal
+    camera); the text report lists every head."""
+    rep = replay(bags["mcap"], mode="open")
+    ol = rep.to_dict()["open_loop"]
+    log = ol["harvest_log"]
+    assert [round(r["y_m"], 2) for r in log] == [round(y, 2) for y in ROW.lettuce[:, 1]]
+    true = paper_run.metrics["d_lc"]
+    assert [r["true_d_lc_m"] for r in log] == pytest.approx(true, abs=1e-9)
+    assert all(abs(r["d_lc_m"] - r["true_d_lc_m"]) <= 0.002 for r in log)
+    assert ol["harvest"]["heads"] == len(ROW.lettuce)
+    assert ol["harvest"]["max_error_vs_truth_m"] <= 0.002
+    text = format_report(rep)
+    assert f"harvest log (recorded tip, replayed head estimates): {len(ROW.lettuce)} heads" in text
+    assert sum(line.startswith("  head ") for line in text.splitlines()) == len(ROW.lettuce)
 
 
 def test_cli_open_loop_same_params_reproduces_commands(

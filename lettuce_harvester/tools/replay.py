@@ -51,6 +51,7 @@ from ..control.config import (
 )
 from ..control.detections import Detections
 from ..control.geometry import Pose, field_to_vehicle, tip_position
+from ..control.harvest_log import HarvestLog, HarvestRecord
 from ..control.row_gate import RowGate
 from ..params import ParamError, build, flatten, parse_overrides
 from ..perception.tracking import HeadTracker
@@ -470,6 +471,21 @@ class OpenLoopResult:
     frames_used: int
     frames_skipped: int
     complete: bool
+    # the bag's harvest log: each head as the recorded tip (odometry) passed it, d_lc against
+    # the replayed controller's estimate of that head; true_d_lc_m where the bag has truth
+    harvest: list[dict[str, Any]] = field(default_factory=list)
+
+    def harvest_summary(self) -> dict[str, Any]:
+        """Count, mean and max |d_lc| (m) of the harvest log, the off-centre count, and the
+        max estimate error against the truth (m; None without truth)."""
+        d = np.array([r["d_lc_m"] for r in self.harvest], dtype=float)
+        err = [abs(r["d_lc_m"] - r["true_d_lc_m"]) for r in self.harvest
+               if r.get("true_d_lc_m") is not None]
+        return {"heads": len(d),
+                "mean_abs_d_lc_m": float(np.abs(d).mean()) if len(d) else None,
+                "max_abs_d_lc_m": float(np.abs(d).max()) if len(d) else None,
+                "off_centre": sum(r["status"] != "ok" for r in self.harvest),
+                "max_error_vs_truth_m": max(err) if err else None}
 
     @property
     def compared(self) -> np.ndarray:
@@ -514,6 +530,7 @@ class OpenLoopResult:
                 "solve_time_ms_recorded": dict(recorded_solve_ms or {}),
                 "deadline_misses_new": self.deadline_misses,
                 "frames_used": self.frames_used, "frames_skipped": self.frames_skipped,
+                "harvest": self.harvest_summary(), "harvest_log": self.harvest,
                 "complete": self.complete}
 
 
@@ -528,6 +545,9 @@ def replay_open_loop(run: BagRun, cfg: ControllerConfig) -> OpenLoopResult:
     ts, ys, new, rec, status = [], [], [], [], []
     fi, used, skipped = 0, 0, 0
     nf = len(run.det_t)
+    harvest = HarvestLog(tolerance_m=0.010)
+    records: list[HarvestRecord] = []
+    oi = 0
     for k in range(k0, k_end + 1):
         t = k * dt
         pose = run.pose_at(t)
@@ -548,6 +568,13 @@ def replay_open_loop(run: BagRun, cfg: ControllerConfig) -> OpenLoopResult:
                 det = Detections(float(run.det_t[last]), run.det_points[last], at)
                 used += 1
         out = ctl.step(t, pose, det)
+        heads = ctl.gate.accepted_heads()
+        while oi < len(run.odom_t) and run.odom_t[oi] <= t + EPS_S:  # the recorded tip path
+            o = run.odom[oi]
+            tip = tip_position(Pose(float(o[0]), float(o[1]), float(o[2])), d_h)
+            records += harvest.update(float(run.odom_t[oi]), tip, heads, out.status)
+            heads = None
+            oi += 1
         ts.append(t)
         ys.append(tip_position(pose, d_h)[1])
         new.append(int(out.command))
@@ -558,7 +585,31 @@ def replay_open_loop(run: BagRun, cfg: ControllerConfig) -> OpenLoopResult:
     complete = covered and run.recorded_complete is not False
     return OpenLoopResult(np.array(ts), np.array(ys), np.array(new, dtype=int),
                           np.array(rec, dtype=int), status, list(ctl.stats.solve_ms),
-                          ctl.stats.deadline_misses, used, skipped, complete)
+                          ctl.stats.deadline_misses, used, skipped, complete,
+                          harvest_rows(records, run, d_h))
+
+
+def harvest_rows(records: list[HarvestRecord], run: BagRun, d_h: float
+                 ) -> list[dict[str, Any]]:
+    """The harvest records as JSON-ready rows; with the bag's truth (``sim/lettuce_truth``),
+    each also gets the true head nearest its estimate (within 5 cm) and that head's true
+    d_lc from the recorded tip path (odometry: the true pose in simulation)."""
+    true_d = None
+    if run.truth_heads is not None and len(run.truth_heads):
+        tips = np.array([tip_position(Pose(*(float(v) for v in o)), d_h) for o in run.odom])
+        true_d = d_lc(tips, run.truth_heads)
+    rows = []
+    for r in records:
+        row: dict[str, Any] = {"head_id": r.head_id, "x_m": r.x_m, "y_m": r.y_m,
+                               "d_lc_m": r.d_lc_m, "t_s": r.t_s, "status": r.status,
+                               "controller_status": r.controller_status}
+        if true_d is not None:
+            gap = np.hypot(run.truth_heads[:, 0] - r.x_m, run.truth_heads[:, 1] - r.y_m)
+            j = int(np.argmin(gap))
+            ok = gap[j] <= 0.05 and math.isfinite(true_d[j])
+            row["true_d_lc_m"] = float(true_d[j]) if ok else None
+        rows.append(row)
+    return rows
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -791,6 +842,7 @@ def format_report(rep: ReplayReport) -> str:
                          f"{'/'.join(seg['recorded'])} new {'/'.join(seg['new'])}")
         if len(s["segments"]) > 10:
             lines.append(f"  ... {len(s['segments']) - 10} more segments (see --json)")
+        lines += harvest_lines(rep.open_loop)
     if rep.closed_loop is not None:
         c = rep.closed_loop.summary()
         r = c["reconstruction"]
@@ -813,6 +865,27 @@ def format_report(rep: ReplayReport) -> str:
     lines += [f"note: {n}" for n in rep.notes]
     lines.append("complete" if rep.complete else "INCOMPLETE: results cover a partial run")
     return "\n".join(lines)
+
+
+def harvest_lines(ol: OpenLoopResult, limit: int = 40) -> list[str]:
+    """The bag's harvest log as text: a summary line, then one line per head (mm)."""
+    h = ol.harvest_summary()
+    if not h["heads"]:
+        return ["harvest log: no head passed by the recorded tip"]
+    err = h["max_error_vs_truth_m"]
+    out = [f"harvest log (recorded tip, replayed head estimates): {h['heads']} heads, "
+           f"|d_lc| mean {1000 * h['mean_abs_d_lc_m']:.1f} max {1000 * h['max_abs_d_lc_m']:.1f}"
+           f" mm, {h['off_centre']} off centre" + (
+               f"; estimate vs true d_lc max {1000 * err:.1f} mm" if err is not None else "")]
+    for r in ol.harvest[:limit]:
+        true = r.get("true_d_lc_m")
+        out.append(f"  head {r['head_id']:4d}  x {r['x_m']:7.3f} y {r['y_m']:7.3f} m  t "
+                   f"{r['t_s']:7.2f} s  d_lc {1000 * r['d_lc_m']:+6.1f} mm" + (
+                       f" (true {1000 * true:+6.1f})" if true is not None else "")
+                   + f"  {r['status']}")
+    if len(ol.harvest) > limit:
+        out.append(f"  ... {len(ol.harvest) - limit} more heads (see --json)")
+    return out
 
 
 def output_names(mode: str) -> list[str]:

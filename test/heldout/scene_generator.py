@@ -337,7 +337,7 @@ def make_spec(condition: str, rng: np.random.Generator) -> SceneSpec:
         s.tilt_rad = math.radians(rng.uniform(10, 25))
     elif condition == "overcast":
         s.overcast = True
-        s.haze = rng.uniform(0.05, 0.25)
+        s.haze = rng.uniform(0.03, 0.15)
         s.exposure = rng.uniform(0.8, 1.1)
     elif condition == "closed_canopy":
         s.closed = True
@@ -345,7 +345,7 @@ def make_spec(condition: str, rng: np.random.Generator) -> SceneSpec:
         s.spacing_range = (0.22, 0.27)
         s.weeds = 0.0
         s.neighbour_rows = tuple(
-            float(sg) * rng.uniform(0.5, 0.62) for sg in (-1, 1) if rng.random() < 0.7
+            float(sg) * rng.uniform(0.44, 0.56) for sg in (-1, 1) if rng.random() < 0.75
         )
     elif condition == "pale_centres":
         s.pale_range = (0.65, 0.95)
@@ -449,7 +449,7 @@ def _leaf_segments(p: Plant, sun: np.ndarray, closed: bool = False) -> list[_Seg
     if p.has_ball:
         ball_r = math.sqrt(p.ball_a * p.ball_b)
         whorls = [  # (n leaves, length factor, base height, tip height, colour mix to inner)
-            (int(rng.integers(6, 10)), 1.0, 0.05, 0.012, 0.0),
+            (int(rng.integers(6, 10)) + 2 * closed, 1.0, 0.05, 0.012, 0.0),
             (int(rng.integers(5, 8)), max(rng.uniform(0.72, 0.88), ball_r / R + 0.12), 0.08,
              0.03, 0.4),
             (int(rng.integers(3, 6)), max(rng.uniform(0.5, 0.66), ball_r / R + 0.05),
@@ -467,7 +467,7 @@ def _leaf_segments(p: Plant, sun: np.ndarray, closed: bool = False) -> list[_Seg
         phase = phase0 + wi * math.pi / n + rng.uniform(-0.3, 0.3)
         for k in range(n):
             ang = phase + 2 * math.pi * k / n + rng.normal(0, 0.15)
-            length = R * lf * rng.uniform(0.88, 1.06) * (1.15 if closed and wi == 0 else 1.0)
+            length = R * lf * rng.uniform(0.88, 1.06) * (1.2 if closed and wi == 0 else 1.0)
             width = length * rng.uniform(0.8, 1.15)
             r0 = 0.0 if (wi == 2 and not p.has_ball) else R * 0.05
             base_rgb = p.wrapper_rgb * (1 - min(mix, 1)) + p.inner_rgb * min(mix, 1)

@@ -46,7 +46,7 @@ CAM_H_M = 1.0
 #: Heights (m) of the leaf layers; a leaf segment is drawn at the nearest level.
 LEVELS_M = (0.012, 0.03, 0.048, 0.066, 0.084, 0.102, 0.12)
 #: Plane-raster resolution (m per raster pixel); the image is ~1.59 mm/px at the ground.
-RASTER_RES_M = 0.0013
+RASTER_RES_M = 0.00145
 #: Height (m) at which a plant's disc is projected for its visible fraction.
 DISC_HEIGHT_M = 0.03
 
@@ -254,7 +254,7 @@ def _fractal(rng: np.random.Generator, h: int, w: int, base: int, octaves: int) 
         total += amp * amp
         amp *= 0.55
         cell /= 2.0
-        if cell < 1.5:
+        if cell < 2.0:
             break
     return out / math.sqrt(total)
 
@@ -376,7 +376,7 @@ def _variety_colours(
     elif variety == "red_tinged":
         wrap, inner = (80, 105, 45), (110, 145, 65)
         edge, top = (140, 180, 85), (175, 200, 100)
-        red = rng.uniform(0.35, 0.7)
+        red = rng.uniform(0.3, 0.6)
     elif variety == "butterhead":
         wrap, inner = (85, 135, 50), (125, 170, 70)
         edge, top = (165, 200, 95), (195, 215, 110)
@@ -439,6 +439,11 @@ class _Segment:
     rgb: np.ndarray
     light: float  # direct-sun factor n . s (0..1)
     veins: np.ndarray  # (n, 5): x0, y0, x1, y1 (m), width (m)
+    bbox: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # x0, y0, x1, y1 (m)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.poly.min(axis=0), self.poly.max(axis=0)
+        self.bbox = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
 def _leaf_segments(p: Plant, sun: np.ndarray, closed: bool = False) -> list[_Segment]:
@@ -503,7 +508,7 @@ def _leaf(rng: np.random.Generator, p: Plant, ang: float, r0: float, length: flo
     segs: list[_Segment] = []
     cuts = [0, 8, 15, n - 1]
     red = p.red_tint
-    bronze = _lin((125, 78, 55))
+    bronze = _lin((120, 58, 55))  # red-leaf margins
     for si in range(3):
         i0, i1 = cuts[si], cuts[si + 1]
         poly = np.vstack([upper[i0:i1 + 1], lower[i0:i1 + 1][::-1]])
@@ -512,7 +517,7 @@ def _leaf(rng: np.random.Generator, p: Plant, ang: float, r0: float, length: flo
         col = rgb * (1.1 - 0.25 * tm)  # base paler, tip darker
         col = col * (1 - 0.25 * (1 - tm)) + p.inner_rgb * 0.25 * (1 - tm)
         if red > 0:
-            col = col * (1 - red * tm) + bronze * red * tm
+            col = col * (1 - red * tm**1.5) + bronze * red * tm**1.5
         jj = np.arange(i0, i1, 3)
         a0 = along[jj]
         lat0 = world(a0, np.zeros_like(a0))
@@ -695,10 +700,16 @@ class _Renderer:
         """Cast-shadow mask (g.h, g.w) float 0..1 on the plane at height z (m)."""
         m = np.zeros((g.h, g.w), np.uint8)
         if not self.spec.overcast:
+            gx0, gx1 = g.x0, g.x0 + g.w * g.res
+            gy0, gy1 = g.y1 - g.h * g.res, g.y1
             for sg in segs:
-                if sg.z > z + 1e-4:
-                    cv2.fillPoly(m, [_poly_i(g, sg.poly, sg.z - z, self.sdir)], 255,
-                                 cv2.LINE_8, 4)
+                if sg.z <= z + 1e-4:
+                    continue
+                dx, dy = self.sdir * (sg.z - z)
+                bx0, by0, bx1, by1 = sg.bbox
+                if bx1 + dx < gx0 or bx0 + dx > gx1 or by1 + dy < gy0 or by0 + dy > gy1:
+                    continue
+                cv2.fillPoly(m, [_poly_i(g, sg.poly, sg.z - z, self.sdir)], 255, cv2.LINE_8, 4)
             tanth = float(np.linalg.norm(self.sdir))
             ang = math.degrees(math.atan2(-self.sdir[1], self.sdir[0]))
             for p in plants:
@@ -1005,7 +1016,7 @@ def _camera_effects(lin: np.ndarray, spec: SceneSpec, rng: np.random.Generator) 
     x = np.clip(lin, 0, None)
     x = x / (1 + np.float32(0.15) * x) * np.float32(1.15)
     srgb = cv2.pow(np.clip(x, 0, 1), 1 / 2.2) * np.float32(255)
-    srgb = srgb + rng.normal(0, spec.noise_sigma, srgb.shape).astype(np.float32)
+    srgb = srgb + rng.standard_normal(srgb.shape, dtype=np.float32) * np.float32(spec.noise_sigma)
     bgr = np.clip(np.round(srgb[..., ::-1]), 0, 255).astype(np.uint8)
     if spec.jpeg_quality is not None:
         ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(spec.jpeg_quality)])

@@ -501,7 +501,10 @@ def _leaf(rng: np.random.Generator, p: Plant, ang: float, r0: float, length: flo
     cx, cy = p.x, p.y
 
     def world(a: np.ndarray, s: np.ndarray) -> np.ndarray:
-        return np.column_stack([cx + a * ca - s * sa, cy + a * sa + s * ca])
+        out = np.empty((len(a), 2))
+        out[:, 0] = cx + a * ca - s * sa
+        out[:, 1] = cy + a * sa + s * ca
+        return out
 
     upper = world(along, half)
     lower = world(along, -half)
@@ -602,15 +605,15 @@ class _Renderer:
             "sandy": (150, 128, 98),
         }[s.soil]
         base = _jit(rng, base, 0.1)
-        n1 = _fractal(rng, g.h, g.w, 160, 7)
-        n2 = _fractal(rng, g.h, g.w, 25, 4)
+        n1 = _fractal(rng, g.h, g.w, 160, 4)
+        n2 = _fractal(rng, g.h, g.w, 12, 4)
         alb = np.empty((g.h, g.w, 3), np.float32)
         lin = _lin(base)
         tone = 1 + 0.18 * n1 + 0.1 * n2
         for ch in range(3):
             alb[..., ch] = lin[ch] * tone
         # height field (m) for shading: fine roughness, furrows along y, clods
-        hgt = 0.0025 * _fractal(rng, g.h, g.w, 12, 4) + 0.006 * n1
+        hgt = 0.0025 * n2 + 0.006 * n1
         xs = g.x0 + np.arange(g.w) * g.res
         period = rng.uniform(0.18, 0.5)
         hgt += (0.012 * np.sin(2 * np.pi * xs / period + rng.uniform(0, 6)))[None, :].astype(
@@ -758,13 +761,17 @@ class _Renderer:
         return out
 
     def _ambient_occlusion(self, plants: list[Plant]) -> np.ndarray:
+        """Sky-light occlusion on the soil around plant bases (1 = open sky), blurred."""
         g = self.grid
-        m = np.zeros((g.h, g.w), np.float32)
+        k = 4  # drawn and blurred at 1/4 resolution
+        w, h = (g.w + k - 1) // k, (g.h + k - 1) // k
+        m = np.zeros((h, w), np.float32)
         for p in plants:
-            c = g.px(np.array([[p.x, p.y]]))[0]
-            r = int(p.diameter * 0.42 / g.res)
+            c = g.px(np.array([[p.x, p.y]]))[0] / k
+            r = max(1, int(p.diameter * 0.42 / g.res / k))
             cv2.circle(m, (int(c[0]), int(c[1])), r, 1.0, -1)
-        m = cv2.GaussianBlur(m, (0, 0), 0.03 / g.res)
+        m = cv2.GaussianBlur(m, (0, 0), 0.03 / g.res / k)
+        m = cv2.resize(m, (g.w, g.h), interpolation=cv2.INTER_LINEAR)
         return 1.0 - 0.55 * m
 
     # ---- leaf layers ----------------------------------------------------------------------
@@ -901,12 +908,19 @@ class _Renderer:
         return (math.floor(np.nanmin(uv[:, 0])) - 2, math.floor(np.nanmin(uv[:, 1])) - 2,
                 math.ceil(np.nanmax(uv[:, 0])) + 2, math.ceil(np.nanmax(uv[:, 1])) + 2)
 
+    def _matters(self, p: Plant) -> bool:
+        """Whether a plant or its shadow can reach the plane raster (else it is skipped)."""
+        g = self.grid
+        reach = p.diameter / 2 + 0.22 * float(np.linalg.norm(self.sdir)) + 0.02
+        return (g.x0 - reach <= p.x <= g.x0 + g.w * g.res + reach
+                and g.y1 - g.h * g.res - reach <= p.y <= g.y1 + reach)
+
     # ---- whole frame ----------------------------------------------------------------------
     def render(self, plants: list[Plant]) -> tuple[np.ndarray, np.ndarray, list[HeadTruth]]:
         """Linear radiance image (H, W, 3) RGB, top-label map and truth."""
         cam, g = self.cam, self.grid
         W, H = cam.width, cam.height
-        self._all_segments = [s for p in plants
+        self._all_segments = [s for p in plants if self._matters(p)
                               for s in _leaf_segments(p, self.sun, self.spec.closed)]
         soil = self.soil(plants)
         img = cv2.warpPerspective(soil, cam.plane_homography(0.0) @ g.A, (W, H),
@@ -999,8 +1013,10 @@ def _camera_effects(lin: np.ndarray, spec: SceneSpec, rng: np.random.Generator) 
         lin = lin * np.float32(1 - spec.haze) + np.float32(spec.haze) * lin.mean(
             axis=(0, 1), keepdims=True)
     lum = lin @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    # auto-exposure: mean luminance to a target, but keep the brightest 1 % unclipped
     target = rng.uniform(0.14, 0.2)
-    gain = target / max(float(np.mean(lum)), 1e-6)
+    p99 = float(np.percentile(lum[::4, ::4], 99))
+    gain = min(target / max(float(np.mean(lum)), 1e-6), 0.85 / max(p99, 1e-6))
     lin = lin * (gain * spec.exposure * np.asarray(spec.wb_gains)).astype(np.float32)
     if spec.vignetting > 0:
         r2 = _VIGNETTE_R2.get((h, w))

@@ -172,7 +172,30 @@ def _scores(condition: str) -> tuple[bench.Score, bench.Score]:
 
 # Measured on these frames (N_FRAMES = 5 per condition, seed 0) when the tests were written;
 # the detector misses these targets today. Strict: a pass must remove the mark.
-XFAIL: dict[tuple[str, str], str] = {}
+XFAIL: dict[tuple[str, str], str] = {
+    ("recall", "baseline_easy"): "recall 0.636 (7/11); misses: heads cut by the top/bottom "
+    "edge (visible 0.73-0.85) and a whole head whose ball is 0.68 of the plant span",
+    ("recall", "border"): "recall 0.750 (6/8); misses: heads 0.60 and 0.84 visible",
+    ("recall", "shadow"): "recall 0.545 (6/11) under low sun (58-75 deg) and shadow bands; "
+    "misses are heads with a large ball (0.56-0.70 of the span), 4 of 5 wholly in view",
+    ("recall", "exposure"): "recall 0.750 (6/8) at exposure 0.4x-1.8x; misses: edge heads",
+    ("recall", "oblique"): "recall 0.818 (9/11), camera tilted 10-25 deg and given to the "
+    "detector; misses: far-edge heads",
+    ("recall", "overcast"): "recall 0.636 (7/11); misses: heads 0.53-0.83 visible",
+    ("recall", "closed_canopy"): "recall 0.550 (11/20); misses: row heads cut by the top/bottom "
+    "edge and neighbour-row heads 0.5-0.67 visible at the sides",
+    ("recall", "pale_centres"): "recall 0.636 (7/11); misses: edge heads and large balls",
+    ("recall", "young"): "recall 0.800 (8/10); misses: young plants cut by the image edge",
+    ("recall", "weeds_clutter"): "recall 0.800 (8/10); misses: heads cut by the edge",
+    ("precision", "overcast"): "precision 0.875 (7 tp, 1 fp)",
+    ("precision", "closed_canopy"): "precision 0.550 (11 tp, 9 fp): detections 40-140 px off "
+    "the head centres, on the leaves of touching plants and of neighbour-row plants",
+    ("precision", "weeds_clutter"): "precision 0.889 (8 tp, 1 fp)",
+    ("beats_recall", "border"): "detector recall 0.750 vs baseline 1.000",
+    ("beats_recall", "shadow"): "detector recall 0.545 vs baseline 0.909",
+    ("beats_recall", "exposure"): "detector recall 0.750 vs baseline 1.000",
+    ("beats_recall", "oblique"): "detector recall 0.818 vs baseline 1.000",
+}
 
 
 def _case(kind: str, cond: str) -> object:

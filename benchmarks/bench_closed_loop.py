@@ -108,6 +108,8 @@ def load() -> str:
 def step_times() -> None:
     """The controller's step time on the paper row and every 20-head row, default MPC."""
     print(f"\nController step wall time, default MPC (target max <= 5 ms idle); {load()}")
+    gc.collect()
+    gc.freeze()  # as the nodes do before they spin (nodes/ros_common.run)
     pooled = StepTimes()
     for name in ["paper", *ROBUST]:
         st = StepTimes()

@@ -184,9 +184,13 @@ class RowGate:
         preds = self.predictions(t.y, before)
         if len(before) < 2:
             return (abs(t.x - float(np.mean([*preds, tip_x]))), p.jitter_m), (0.0, 1.0)
-        key = before.tobytes()
+        # the heads' estimates move by fractions of a mm from step to step: the errors and the
+        # grid are computed once per 1 mm change, not at every step
+        key = np.round(before, 3).tobytes()
         cached = self._errors_cache.get(key)
         if cached is None:
+            if len(self._errors_cache) >= 64:
+                self._errors_cache.clear()
             cached = self._errors_cache[key] = (self._model_errors(before),
                                                  self._grid(before))
         (line_err, bend_err), grid = cached
@@ -220,7 +224,6 @@ class RowGate:
     def select(self, confirmed: list[Track], tip_x: float) -> list[Track]:
         """The accepted heads among ``confirmed`` (sorted by y); updates the gate's state."""
         p = self.params
-        self._errors_cache.clear()
         ordered = sorted(confirmed, key=lambda t: t.y)
         for t in ordered:
             if t.id in self._accepted:

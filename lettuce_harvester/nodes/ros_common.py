@@ -11,6 +11,7 @@ Imported only by the node modules (it imports rclpy). Verified against rclpy (ja
 from __future__ import annotations
 
 import array
+import gc
 import importlib
 import sys
 import time
@@ -163,6 +164,11 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
         node = make_node()
         if before_spin is not None:
             before_spin(node)
+        # what start-up made (modules, parameters, the node) lives as long as the process:
+        # out of the collector's view, a full collection scans only what came after, so its
+        # pause stays short against the control period
+        gc.collect()
+        gc.freeze()
         finished = getattr(node, "finished", None)
         if stop.requested:
             pass  # Ctrl-C during start-up: straight to the cleanup

@@ -38,6 +38,7 @@ mpc_controller:
       max_tracks: 128            # beyond, the weakest unconfirmed tracks are dropped
     row_gate:
       gate_m: 0.1                # max distance of a new head from the predicted row, m
+      off_grid_gate_m: 0.05      # ... for one off the spacing grid (spacing known), m
       wide_gate_m: 0.16          # ... for a head on the plant-spacing grid (step, sharp bend), m
       spacing_tolerance: 0.2     # "on the grid": within this fraction of a spacing
       initial_gate_m: 0.14       # ... of the first head from the tip's line, m

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from lettuce_harvester.control.geometry import Pose
 from lettuce_harvester.control.row_gate import RowGate, RowGateParams, fit_row
@@ -227,6 +228,33 @@ def test_row_gate_scores_with_the_model_that_predicted_the_row_better() -> None:
     before = gate.history_points()
     line_err, bend_err = gate._model_errors(before)
     assert line_err < bend_err
+
+
+def test_row_gate_refuses_a_blob_off_the_spacing_grid_beside_the_row() -> None:
+    """Once the spacing is known, a blob 7 cm beside the row where no plant belongs (a leaf of
+    the last head, a weed in the row between plants: 0.23 m after a head at 0.30 m spacing)
+    is refused; the same offset on the grid is a head (a plant set out of line)."""
+    heads = np.column_stack((np.full(6, 0.30), 0.15 + 0.30 * np.arange(6)))
+    gate = RowGate()
+    _sequential(gate, heads, 0.30)
+    assert gate.select([_track(40, 0.23, 1.65 + 0.23)], 0.30) == []
+    assert [t.id for t in gate.select([_track(41, 0.23, 1.95)], 0.30)] == [41]
+
+
+def test_blind_prediction_goes_on_along_the_tangent_not_the_parabola() -> None:
+    """Heads that bend sharply at the end (the last one 8 cm aside): 1.5 m further on the
+    prediction stays on the tangent continued from one spacing past the last head, instead of
+    the quadratic's ever sharper turn."""
+    y = 0.15 + 0.30 * np.arange(6)
+    x = np.array([0.30, 0.30, 0.30, 0.30, 0.28, 0.22])
+    gate = RowGate()
+    _sequential(gate, np.column_stack((x, y)), 0.30)
+    y_r = y[-1] + 0.30
+    x_r, x_b = gate.predict(y_r), gate.predict(y_r - 0.05)
+    far = gate.predict(y_r + 1.5)
+    assert far == pytest.approx(x_r + 1.5 * (x_r - x_b) / 0.05)
+    bend = gate.predictions(y_r + 1.5, gate.history_points())[-1]
+    assert abs(far - x[-1]) < abs(bend - x[-1])
 
 
 def test_row_gate_does_not_reopen_a_settled_head() -> None:

@@ -6,7 +6,8 @@ with the row's continuation predicted by the heads accepted before it (``row_mod
 for straight jittered rows and a recency-weighted quadratic for bends; the nearer of the two
 counts). A candidate is accepted for good when
 
-* its lateral distance from the prediction is within ``gate_m``, or
+* its lateral distance from the prediction is within ``gate_m`` (``off_grid_gate_m`` when
+  the plant spacing is known and it is off the spacing grid: no plant belongs there), or
 * it is within ``wide_gate_m`` and sits on the plant-spacing grid after the last head (within
   ``spacing_tolerance`` of a spacing): a lateral step of a replanted stretch, a bend sharper
   than the prediction. Weeds between heads are off the grid;
@@ -41,6 +42,8 @@ __all__ = ["RowGate", "RowGateParams", "fit_row"]
 class RowGateParams:
     gate_m: float = param(0.10, "max lateral distance of a new head from the predicted row, m",
                           0.001, 1.0)
+    off_grid_gate_m: float = param(0.05, "... for a candidate off the plant-spacing grid, once "
+                                   "the spacing is known, m", 0.001, 1.0)
     wide_gate_m: float = param(0.16, "... for a head on the plant-spacing grid (a lateral step "
                                "or a sharp bend), m", 0.001, 1.0)
     spacing_tolerance: float = param(0.2, "a head within this fraction of a plant spacing of "
@@ -118,10 +121,22 @@ class RowGate:
 
     def predict(self, y: float) -> float | None:
         """The row's x at ``y`` from every accepted head before it: the bend prediction where
-        there is one (it extrapolates curvature), else the line; None with no head."""
+        there is one (it extrapolates curvature), else the line; None with no head. Beyond
+        one plant spacing (0.3 m while it is unknown) past the last head the bend is not
+        extrapolated further: the row goes on along its tangent there (a quadratic
+        extrapolated over a gap turns ever more sharply, and a blind vehicle would follow)."""
         pts = self.history_points()
-        preds = self.predictions(y, pts[pts[:, 1] < y])
-        return preds[-1] if preds else None
+        before = pts[pts[:, 1] < y]
+        if not len(before):
+            return None
+        y_last = float(before[-1, 1])
+        reach = plant_spacing(before[:, 1], self.params.min_spacing_m) or 0.3
+        if y <= y_last + reach:
+            return self.predictions(y, before)[-1]
+        y_r = y_last + reach
+        x_r = self.predictions(y_r, before)[-1]
+        x_b = self.predictions(y_r - 0.05, before)[-1]
+        return x_r + (y - y_r) * (x_r - x_b) / 0.05
 
     def slope_at(self, y: float) -> float:
         """The row's direction dx/dy up to ``y``: the slope of the least-squares line through
@@ -143,7 +158,12 @@ class RowGate:
         spacing = plant_spacing(before[:, 1], p.min_spacing_m)
         on_grid = spacing is not None and spacing_phase(t.y, float(before[-1, 1]),
                                                         spacing) <= p.spacing_tolerance
-        return d, (p.wide_gate_m if on_grid else p.gate_m), on_grid
+        if on_grid:
+            return d, p.wide_gate_m, True
+        # off the grid of a known spacing: where no plant belongs, so only a head close to
+        # the row (a plant set a little out of place) is taken; weeds and blobs between
+        # plants, and leaves of the last head, are not
+        return d, (p.gate_m if spacing is None else min(p.gate_m, p.off_grid_gate_m)), False
 
     def _model_errors(self, before: np.ndarray) -> tuple[float, float]:
         """RMS one-step-ahead errors (m) of the line and the bend over the last ``history``

@@ -1,8 +1,9 @@
 """The continuous relaxation: min 1/2 x'Hx + g'x over the box [-1, 1]^N.
 
 Solved by the primal-dual active-set method (Hintermueller, Ito & Kunisch 2002). H is fixed
-per parameter set and consecutive MPC problems usually share their active set, so each active
-set's reduced inverse is cached and the previous set is tried first: a typical call is one
+per parameter set (``set_hessian`` replaces it, for a cost whose H varies per step) and
+consecutive MPC problems usually share their active set, so each active set's reduced inverse
+is cached and the previous set is tried first: a typical call is one
 matrix-vector product and a KKT check. The result need not be exactly optimal: the sphere
 decoder's bounds stay valid for any x in the box and only get tighter the closer x is to the
 box optimum.
@@ -17,13 +18,19 @@ class BoxQP:
     """Box-constrained QP solver for one fixed positive definite H."""
 
     def __init__(self, h: np.ndarray, max_iterations: int = 20, cache_size: int = 1024) -> None:
-        self.h = np.asarray(h, dtype=float)
-        self.c = float(np.mean(np.diag(self.h)))
         self.max_iterations = max_iterations
         self.cache_size = cache_size
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray | None,
                                        np.ndarray]] = {}
         self._last: np.ndarray | None = None  # state per input: -1 lower, 0 free, 1 upper
+        self.set_hessian(h)
+
+    def set_hessian(self, h: np.ndarray) -> None:
+        """Use another H from now on: the cached reduced inverses belong to the old one and
+        are dropped; the last active set is kept as the next guess."""
+        self.h = np.asarray(h, dtype=float)
+        self.c = float(np.mean(np.diag(self.h)))
+        self._cache.clear()
 
     def _solve_on(self, state: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """x with the bounded inputs fixed and the free ones optimal; and the free mask."""

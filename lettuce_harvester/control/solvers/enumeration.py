@@ -34,17 +34,27 @@ class EnumerationSolver:
         self.n = n
         m = min(n, 10)
         self._m = m
-        self._h = h
         tail = np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=m)))
         self._tail = tail
         self._tail_cols = [np.ascontiguousarray(tail[:, j]) for j in range(m)]
-        h_tt = h[n - m:, n - m:]
-        self._tail_quad = 0.5 * np.einsum("ij,jk,ik->i", tail, h_tt, tail)
         self._tail_switches = np.abs(np.diff(tail, axis=1)).sum(axis=1)
         self._heads = [np.array(hd) for hd in itertools.product((-1.0, 0.0, 1.0), repeat=n - m)]
+        self._set_hessian(h)
+
+    def _set_hessian(self, h: np.ndarray) -> None:
+        """The tails' quadratic parts for H (about 10 ms at m = 10: done again only when a
+        problem brings another Hessian, as the crossing cost's does every step)."""
+        n, m, tail = self.n, self._m, self._tail
+        if len(h) != n:
+            raise ValueError(f"this solver was built for N = {n}, got N = {len(h)}")
+        self._h = h
+        h_tt = h[n - m:, n - m:]
+        self._tail_quad = 0.5 * np.einsum("ij,jk,ik->i", tail, h_tt, tail)
 
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
+        if problem.hessian is not self._h:
+            self._set_hessian(problem.hessian)
         n, m, h, g, w = self.n, self._m, self._h, problem.linear, problem.switch_weight
         k = n - m
         tail = self._tail

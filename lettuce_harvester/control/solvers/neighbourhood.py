@@ -21,13 +21,19 @@ class NeighbourhoodSolver:
 
     def __init__(self, hessian: np.ndarray, relax_iterations: int = 40,
                  max_moves: int = 64, **_: object) -> None:
-        self._h = np.asarray(hessian, dtype=float)
-        self._step = 1.0 / float(np.linalg.eigvalsh(self._h)[-1])
         self.relax_iterations = relax_iterations
         self.max_moves = max_moves
+        self._set_hessian(np.asarray(hessian, dtype=float))
+
+    def _set_hessian(self, h: np.ndarray) -> None:
+        """H and the projected-gradient step 1 / lambda_max(H) for it."""
+        self._h = h
+        self._step = 1.0 / float(np.linalg.eigvalsh(h)[-1])
 
     def relaxed(self, problem: DiscreteProblem, start: np.ndarray | None = None) -> np.ndarray:
         """Box-constrained continuous minimiser of 1/2 u'Hu + g'u (projected gradient)."""
+        if problem.hessian is not self._h:  # a cost whose Hessian varies per step
+            self._set_hessian(problem.hessian)
         h, g = self._h, problem.linear
         x = np.zeros(len(g)) if start is None else np.clip(np.asarray(start, float), -1, 1)
         for _ in range(self.relax_iterations):

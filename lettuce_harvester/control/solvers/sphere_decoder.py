@@ -38,19 +38,17 @@ from .box_qp import BoxQP
 class SphereDecoder:
     """Exact minimiser over {-1, 0, 1}^N; stops at ``max_nodes`` or the time budget with the
     best sequence found so far (then ``optimal`` is False). One instance serves one thread at
-    a time (its search buffers are reused by every solve)."""
+    a time (its search buffers are reused by every solve). The factor of H is computed once;
+    a problem with another Hessian object (the crossing cost's varies per step) is factored
+    again when it comes (one 13 x 13 Cholesky, some microseconds)."""
 
     def __init__(self, hessian: np.ndarray, max_nodes: int = 200_000, **_: object) -> None:
         h = np.asarray(hessian, dtype=float)
         n = len(h)
         self.n = n
         self.max_nodes = max_nodes
-        r_upper = np.linalg.cholesky(h[::-1, ::-1]).T  # J H J = R'R, R upper
-        t = r_upper[::-1, ::-1]  # T = J R J, lower: H = T'T
-        self._t_rows = [[float(v) for v in t[i, :i]] for i in range(n)]
-        self._t_diag = [float(t[i, i]) for i in range(n)]
-        self._h = h
         self._relax = BoxQP(h)  # remembers the last active set: the usual warm start
+        self._set_hessian(h)
         # Search buffers, overwritten by every solve. Child j of level l is at 3 l + j.
         self._x = [0.0] * n  # the centre
         self._lin = [0.0] * (3 * n)  # linear term of input l at value j - 1
@@ -62,9 +60,23 @@ class SphereDecoder:
         self._order = [0] * (3 * n)  # the children of level l, cheapest first
         self._next = [0] * n  # next child (rank in _order) to try per level
 
+    def _set_hessian(self, h: np.ndarray) -> None:
+        """Factor H = T'T (reverse Cholesky) for the search and hand H to the relaxation."""
+        n = len(h)
+        if n != self.n:
+            raise ValueError(f"this solver was built for N = {self.n}, got N = {n}")
+        r_upper = np.linalg.cholesky(h[::-1, ::-1]).T  # J H J = R'R, R upper
+        t = r_upper[::-1, ::-1].tolist()  # T = J R J, lower: H = T'T
+        self._t_rows = [t[i][:i] for i in range(n)]
+        self._t_diag = [t[i][i] for i in range(n)]
+        self._h = h
+        self._relax.set_hessian(h)
+
     def solve(self, problem: DiscreteProblem, warm_start: np.ndarray | None = None,
               time_budget_s: float | None = None) -> SolveResult:
         deadline = deadline_of(time_budget_s)
+        if problem.hessian is not self._h:  # a cost whose Hessian varies per step
+            self._set_hessian(problem.hessian)
         n, h, g = self.n, self._h, problem.linear
         # Consecutive problems differ little, so the last active set is usually right already.
         # Any x in the box keeps the search exact.

@@ -210,7 +210,8 @@ class RowController:
             heads, slope = self._fallback(tip_position(pred, self.vehicle.harvest_offset_m))
         # beyond the last head in view the reference follows the row's predicted direction
         onward = self.gate.slope_at(float(heads[-1, 1])) if len(heads) else slope
-        plan = self._planner.plan(pred, heads, self._u_prev(), slope, onward)
+        plan = self._planner.plan(pred, heads, self._u_prev(), slope, onward,
+                                  heads_are_plants=bool(len(ahead)))
         st = self.stats
         st.solves += 1
         if self.keep_solve_times:

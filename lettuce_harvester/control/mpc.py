@@ -10,6 +10,7 @@ import numpy as np
 
 from ..params import ParamError, param
 from .cost import QuadraticCost
+from .crossing import crossing_rows
 from .geometry import Pose, VehicleGeometry, tip_position
 from .reference import Reference, build_reference
 from .solvers import SOLVERS, SolveResult, make_solver
@@ -30,6 +31,25 @@ class MpcParams:
                            0.0, 1e6, length=2)
     s_f: list[float] = param([1.0, 0.1], "S_f = diag(sf1, sf2): terminal weight (eq. 33)",
                              0.0, 1e6, length=2)
+    cost: str = param("reference", "what the MPC minimises: 'reference' = eq. (30), the error "
+                      "to the reference of eqs. (23)-(28) at every prediction step; 'crossing' "
+                      "= the predicted lateral error of the harvest unit tip where it crosses "
+                      "the visible heads (d_lc), plus crossing_reference_scale x eq. (30)",
+                      choices=("reference", "crossing"))
+    crossing_weight: float = param(1.0e4, "w_c: weight of 1/2 e^2 for the nearest visible head, "
+                                   "e = predicted tip-minus-head lateral error at its crossing "
+                                   "(mpc.cost = crossing), 1/m^2", 0.0, 1e9)
+    crossing_far_weight: float = param(0.0, "weight of the crossings of the heads beyond the "
+                                       "nearest, relative to crossing_weight (0: the nearest "
+                                       "only; 1: every visible head alike)", 0.0, 1.0)
+    crossing_reference_scale: float = param(1.0, "beta: weight of eq. (30) inside the crossing "
+                                            "cost, the regulariser that holds the path to the "
+                                            "row between heads (mpc.cost = crossing)",
+                                            0.001, 10.0)
+    first_input: str = param("auto", "how long the prediction holds the first input: 'step' = "
+                             "Delta tau (eq. 21), 'period' = one control period Delta t (as "
+                             "the receding horizon does), 'auto' = 'period' with mpc.cost = "
+                             "crossing, 'step' with reference", choices=("auto", "step", "period"))
     switch_penalty: float = param(0.2, "lambda: cost per unit |mu2[k] - mu2[k-1]|, including "
                                   "the change from the input applied now; 0 = the paper's cost",
                                   0.0, 1e6)
@@ -74,6 +94,23 @@ class MpcParams:
         return self.horizon_s / self.horizon_steps
 
 
+def first_input_m(params: MpcParams, v_on_mps: float) -> float | None:
+    """Travel (m) over which the prediction holds the first input, None = a whole Delta tau.
+
+    The receding horizon applies u[0] for one control period and then solves again, while
+    eq. (21) predicts it held for Delta tau = 1 s (6 cm, 0.09 rad of turn). The crossing cost
+    needs the short hold: with u[0] held for 1 s, "turn 40 ms longer, then straight" (one
+    change, as many as stopping now) cannot be expressed, and the plan stops turning up to
+    one control period early (about 2 mm of aim at the next head). The reference cost keeps
+    the paper's eq. (21) unless asked."""
+    mode = params.first_input
+    if mode == "auto":
+        mode = "period" if params.cost == "crossing" else "step"
+    if mode == "step" or params.control_period_s >= params.dtau_s:
+        return None
+    return v_on_mps * params.control_period_s
+
+
 @dataclass(frozen=True)
 class Plan:
     """One MPC solve: the chosen steering sequence and what it was based on."""
@@ -95,21 +132,33 @@ class MpcPlanner:
         # mu1 = v_on (Sec. 3.2: cos(theta) ~ 1, mu1 = v = const)
         self.model = TimeStateModel.discretise(vehicle.v_on_mps, params.dtau_s)
         self.cost = QuadraticCost(self.model, params.horizon_steps, tuple(params.q),
-                                  tuple(params.s_f), self.mu_turn)
+                                  tuple(params.s_f), self.mu_turn,
+                                  first_input_m(params, vehicle.v_on_mps))
         self.solver = make_solver(params.solver, self.cost.hessian_u, max_nodes=params.max_nodes)
         self._warm: np.ndarray | None = None
 
     def plan(self, pose: Pose, heads_xy: np.ndarray, u_prev: int,
-             fallback_slope: float = 0.0, continuation_slope: float = 0.0) -> Plan:
+             fallback_slope: float = 0.0, continuation_slope: float = 0.0,
+             heads_are_plants: bool = True) -> Plan:
         """Solve for the vehicle at ``pose`` with accepted heads ``heads_xy`` (field frame);
-        the slopes (dx/dy) continue the reference with no head / beyond the last one."""
+        the slopes (dx/dy) continue the reference with no head / beyond the last one.
+        ``heads_are_plants`` False: ``heads_xy`` is a waypoint on the predicted row, not a
+        head to harvest (no crossing term for it)."""
         p, d_h = self.params, self.vehicle.harvest_offset_m
         z2_now = math.tan(pose.theta)
-        ref = build_reference(tip_position(pose, d_h), z2_now, heads_xy, p.horizon_steps,
+        tip = tip_position(pose, d_h)
+        ref = build_reference(tip, z2_now, heads_xy, p.horizon_steps,
                               self.model.dz3_m, d_h, fallback_slope, p.max_reference_slope,
                               continuation_slope)
         z0 = np.array([pose.x, z2_now])
-        problem = self.cost.problem(z0, ref.z12, p.switch_penalty, u_prev)
+        if p.cost == "crossing" and heads_are_plants:
+            cross = crossing_rows(self.cost.phi, self.cost.gamma, z0, tip[1], heads_xy,
+                                  self.model.dz3_m, d_h, p.crossing_far_weight)  # 29-31
+            problem = self.cost.crossing_problem(z0, ref.z12, cross, p.crossing_weight,
+                                                 p.crossing_reference_scale, p.switch_penalty,
+                                                 u_prev)
+        else:
+            problem = self.cost.problem(z0, ref.z12, p.switch_penalty, u_prev)
         t0 = time.perf_counter()
         result = self.solver.solve(problem, self._warm, p.time_budget_s)
         solve_ms = 1000.0 * (time.perf_counter() - t0)

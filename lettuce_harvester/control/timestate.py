@@ -44,6 +44,27 @@ class TimeStateModel:
         b = np.array([-0.5 * dz3 * dz3, dz3])
         return cls(dz3, a, b)
 
+    @staticmethod
+    def ab(dz3_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """A and b of eq. (22) for a step of ``dz3_m`` metres (the exact ZOH of eq. 18)."""
+        return np.array([[1.0, -dz3_m], [0.0, 1.0]]), np.array([-0.5 * dz3_m * dz3_m, dz3_m])
+
+    def input_segments(self, horizon_steps: int, first_input_m: float | None = None
+                       ) -> list[tuple[float, float]]:
+        """Along-row interval [start, end) (m from now) over which each input is held.
+
+        Uniform (the paper's eq. 21): input k over [k dz3, (k+1) dz3). With ``first_input_m``
+        (0 < d0 < dz3; the travel in one control period): input 0 over [0, d0), input 1 over
+        [d0, 2 dz3), input k >= 2 as before. The grid of predicted states, z3 = y + k dz3, is
+        the same; only the first input is held as briefly as the receding horizon really holds
+        it before solving again."""
+        dz, n = self.dz3_m, horizon_steps
+        segs = [(k * dz, (k + 1) * dz) for k in range(n)]
+        if first_input_m is not None and n >= 2 and 0.0 < first_input_m < dz:
+            segs[0] = (0.0, first_input_m)
+            segs[1] = (first_input_m, 2 * dz)
+        return segs
+
     def predict(self, z12_0: np.ndarray, mu2: np.ndarray) -> np.ndarray:
         """States z12[0..N] (N+1, 2) from z12[0] under the input sequence mu2 (N,), 1/m."""
         out = np.empty((len(mu2) + 1, 2))

@@ -19,8 +19,8 @@ mpc_controller:
       horizon_steps: 13          # N_tau
       q: [15.0, 10.0]            # Q = diag (eq. 34)
       s_f: [1.0, 0.1]            # S_f = diag (eq. 33)
-      cost: reference            # reference (eq. 30) | crossing (tip error at each head's crossing + beta eq. 30)
-      crossing_weight: 10000.0   # w_c, 1/m^2: weight of the nearest head's crossing error (cost: crossing)
+      cost: crossing             # crossing (tip error at the heads' crossings + beta eq. 30) | reference (eq. 30)
+      crossing_weight: 5000.0    # w_c, 1/m^2: weight of the nearest head's crossing error (cost: crossing)
       crossing_far_weight: 0.0   # the other visible heads' weight relative to w_c
       crossing_reference_scale: 1.0  # beta: eq. (30)'s weight in the crossing cost (regulariser)
       first_input: auto          # hold the first input: step (Delta tau) | period (Delta t) | auto

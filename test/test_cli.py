@@ -39,9 +39,12 @@ def test_simulate_table_overrides_and_plots(tmp_path: Path,
 def test_compare_reproduces_table_3_order(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["compare", "--scenario", "paper", "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
-    assert set(m) == {"mpc", "mpc-paper", "onoff", "onoff-deadband"}
+    assert set(m) == {"mpc", "mpc-reference", "mpc-paper", "onoff", "onoff-deadband"}
     ch = {k: v["command_changes"] for k, v in m.items()}
-    assert ch["onoff-deadband"] < ch["mpc"] < ch["mpc-paper"] < ch["onoff"]
+    assert ch["onoff-deadband"] < ch["mpc-reference"] < ch["mpc-paper"] < ch["onoff"]
+    # the crossing cost (default) switches less than the reference cost, and than law 2
+    assert ch["mpc"] < ch["mpc-reference"] and ch["mpc"] < ch["onoff-deadband"]
+    assert m["mpc"]["max_abs_d_lc"] <= 0.003 < m["onoff-deadband"]["max_abs_d_lc"]
 
 
 @pytest.mark.parametrize("argv, words", [

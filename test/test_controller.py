@@ -7,6 +7,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 
 from lettuce_harvester.control.commands import TrackCommand
 from lettuce_harvester.control.controller import RowController
@@ -32,15 +33,21 @@ def test_nothing_visible_drives_on_then_stops_at_the_end_of_the_row() -> None:
     assert 0.19 <= pose.y - START.y <= 0.25  # stopped after ~0.2 m of blind travel
 
 
-def test_a_head_to_the_right_turns_right() -> None:
+@pytest.mark.parametrize("cost", ["reference", "crossing"])
+def test_a_head_to_the_right_turns_right(cost: str) -> None:
     """Without a switching penalty the plan turns right at once, then back left to straighten
-    over the head. (With a penalty it may wait: turning later costs no more switches.)"""
-    c = RowController(MpcParams(switch_penalty=0.0))
+    over the head. (With a penalty it may wait: turning later costs no more switches.) The
+    crossing cost's first input is held one control period only (mpc.first_input): without
+    a penalty it is a free 40 ms trim of the crossing, so there the first *step-long* input
+    (u[1], held for the rest of the first step and the next) is the right turn."""
+    c = RowController(MpcParams(switch_penalty=0.0, cost=cost))
     for k in range(10):  # confirmation takes confirm_hits frames
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.06, 1.2]])))
     assert out.status == "tracking" and out.plan is not None and out.plan.result.optimal
-    assert out.command == TrackCommand.RIGHT
-    turns = [int(u) for u in out.plan.u if u != 0]
+    u = out.plan.u if cost == "reference" else out.plan.u[1:]
+    if cost == "reference":
+        assert out.command == TrackCommand.RIGHT
+    turns = [int(v) for v in u if v != 0]
     assert turns[0] == -1 and 1 in turns
 
 

@@ -38,10 +38,15 @@ GROUPS: dict[str, type] = {
     "row_gate": RowGateParams,
 }
 
-# The CLI's --controller presets, applied on top of the params file.
+# The CLI's --controller presets, applied on top of the params file. ``mpc`` is the default
+# (exact solver, switching penalty, crossing cost); ``mpc-reference`` the same with the paper's
+# cost, eq. (30) (the default before issue 10's crossing cost); ``mpc-paper`` the paper's
+# method: its cost, no penalty, relaxation + neighbourhood search.
 PRESETS: dict[str, dict[str, Any]] = {
     "mpc": {},
-    "mpc-paper": {"mpc.solver": "neighbourhood", "mpc.switch_penalty": 0.0},
+    "mpc-reference": {"mpc.cost": "reference"},
+    "mpc-paper": {"mpc.solver": "neighbourhood", "mpc.switch_penalty": 0.0,
+                  "mpc.cost": "reference"},
     "onoff": {"mpc.policy": "onoff"},
     "onoff-deadband": {"mpc.policy": "onoff-deadband"},
 }

@@ -31,12 +31,12 @@ class MpcParams:
                            0.0, 1e6, length=2)
     s_f: list[float] = param([1.0, 0.1], "S_f = diag(sf1, sf2): terminal weight (eq. 33)",
                              0.0, 1e6, length=2)
-    cost: str = param("reference", "what the MPC minimises: 'reference' = eq. (30), the error "
+    cost: str = param("crossing", "what the MPC minimises: 'reference' = eq. (30), the error "
                       "to the reference of eqs. (23)-(28) at every prediction step; 'crossing' "
                       "= the predicted lateral error of the harvest unit tip where it crosses "
                       "the visible heads (d_lc), plus crossing_reference_scale x eq. (30)",
                       choices=("reference", "crossing"))
-    crossing_weight: float = param(1.0e4, "w_c: weight of 1/2 e^2 for the nearest visible head, "
+    crossing_weight: float = param(5.0e3, "w_c: weight of 1/2 e^2 for the nearest visible head, "
                                    "e = predicted tip-minus-head lateral error at its crossing "
                                    "(mpc.cost = crossing), 1/m^2", 0.0, 1e9)
     crossing_far_weight: float = param(0.0, "weight of the crossings of the heads beyond the "

@@ -8,7 +8,7 @@ Issue 10: the objects each solver leaves in reference cycles per solve (target 0
 garbage is what triggers the collector's pauses in the control loop), and every solver's time
 budget (enumeration at N = 13 and 16 under the default 20 ms and a 1 ms budget).
 
-    python benchmarks/bench_solver.py [--every 5] [--enum 60]
+    python benchmarks/bench_solver.py [--every 5] [--enum 60] [--cost reference|crossing]
 """
 
 from __future__ import annotations
@@ -86,10 +86,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--every", type=int, default=5, help="keep every k-th closed-loop problem")
     ap.add_argument("--enum", type=int, default=60, help="instances also solved by enumeration")
+    ap.add_argument("--cost", choices=("reference", "crossing"), default="reference",
+                    help="mpc.cost of the closed-loop runs (crossing: a new Hessian per "
+                    "problem, so every solver refactors it: enumeration ~10 ms of it)")
     args = ap.parse_args()
     ok = True
     for lam in (0.0, 0.2):
-        items = closed_loop_problems(lam, ("paper", "hard"), args.every)
+        items = closed_loop_problems(lam, ("paper", "hard"), args.every, args.cost)
         h = items[0][0].hessian
         sd, nb, en = SphereDecoder(h), NeighbourhoodSolver(h), EnumerationSolver(h)
         WALL.clear()
@@ -104,8 +107,8 @@ def main() -> int:
         gap = np.array([b.objective - a.objective for a, b in zip(r_sd, r_nb, strict=True)])
         ratio = float(np.median(t_en) / np.median(t_sd_sub))
         nodes = np.array([r.nodes for r in r_sd])
-        print(f"\nlambda = {lam}: {len(items)} closed-loop instances (paper + hard rows), "
-              "CPU time per solve")
+        print(f"\nlambda = {lam}: {len(items)} closed-loop instances (paper + hard rows, "
+              f"mpc.cost {args.cost}), CPU time per solve")
         print(f"  sphere decoder   {pct(t_sd)}   nodes p50 {np.median(nodes):.0f} "
               f"max {nodes.max()}")
         print(f"  paper method     {pct(t_nb)}")

@@ -45,13 +45,18 @@ class RecordingSolver:
         return self.inner.solve(problem, warm_start, time_budget_s)
 
 
-def closed_loop_problems(lam: float, rows: tuple[str, ...] = ("paper",), every: int = 15
+def closed_loop_problems(lam: float, rows: tuple[str, ...] = ("paper",), every: int = 15,
+                         cost: str | None = None
                          ) -> list[tuple[DiscreteProblem, np.ndarray | None]]:
     """Every ``every``-th problem (with its warm start) that closed-loop runs of ``rows`` pose
-    to the default controller with switching penalty ``lam``."""
+    to the default controller with switching penalty ``lam`` (and ``mpc.cost`` = ``cost``
+    if given; the crossing cost's problems each bring their own Hessian)."""
     out = []
+    over: dict[str, object] = {"mpc.switch_penalty": lam}
+    if cost is not None:
+        over["mpc.cost"] = cost
     for row in rows:
-        ctl = make_controller(ControllerConfig().replace({"mpc.switch_penalty": lam}))
+        ctl = make_controller(ControllerConfig().replace(over))
         rec = RecordingSolver(ctl._planner.solver)
         ctl._planner.solver = rec
         run_closed_loop(scenario(row), ctl)

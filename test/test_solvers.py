@@ -31,10 +31,11 @@ def test_sphere_decoder_equals_enumeration_random(lam: float) -> None:
 
 
 @pytest.mark.parametrize("lam", [0.0, 0.2])
-def test_sphere_decoder_equals_enumeration_closed_loop(lam: float) -> None:
+@pytest.mark.parametrize("cost", ["reference", "crossing"])
+def test_sphere_decoder_equals_enumeration_closed_loop(lam: float, cost: str) -> None:
     """Same objective as enumeration on the problems a closed-loop paper run poses, warm
-    starts included."""
-    probs = closed_loop_problems(lam)
+    starts included; with the crossing cost each problem brings its own Hessian."""
+    probs = closed_loop_problems(lam, cost=cost)
     assert len(probs) >= 90
     sd, en = SphereDecoder(probs[0][0].hessian), EnumerationSolver(probs[0][0].hessian)
     for p, warm in probs:

@@ -1,6 +1,6 @@
 # MPC controller node parameters; also read by `lettuce-harvester simulate --params`.
 # Every value is range-checked at load (`lettuce-harvester params` lists ranges and meanings).
-# Defaults are the paper's (Sec. 4.1, Table 2) plus the tuned switching penalty.
+# Defaults are the paper's (Sec. 4.1, Table 2) plus the tuned switching penalty and our crossing cost.
 mpc_controller:
   ros__parameters:
     vehicle:

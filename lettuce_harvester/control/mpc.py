@@ -1,4 +1,5 @@
-"""The MPC planner: reference (23-28) -> discrete problem (29-31) -> solver -> input sequence."""
+"""The MPC planner: reference (23-28) -> discrete problem (29-31, and with ``mpc.cost:
+crossing`` the heads' crossings, ``crossing.py``) -> solver -> input sequence."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from .timestate import TimeStateModel, mu2_turn
 
 @dataclass(frozen=True)
 class MpcParams:
-    """Controller settings. Defaults: the paper's (Sec. 4.1) plus the tuned switching penalty."""
+    """Controller settings. Defaults: the paper's (Sec. 4.1) plus the tuned switching penalty
+    and the crossing cost (``cost``: 'reference' is the paper's eq. 30 alone)."""
 
     policy: str = param("mpc", "control law: the MPC, or the paper's on-off laws 1 and 2",
                         choices=("mpc", "onoff", "onoff-deadband"))

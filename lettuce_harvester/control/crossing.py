@@ -62,7 +62,9 @@ def crossing_rows(phi: np.ndarray, gamma: np.ndarray, z12_0: np.ndarray, tip_y_m
     only on a coarse lattice at a far head's crossing (a one-step turn pair shifts it by about
     5 mm), while the receding horizon will re-plan that crossing 25 times per step with the
     fine first input before it comes. Weighted alike (far_weight = 1), the plan sacrifices the
-    next head for a lattice point at the one after (paper row: 10 mm at 1e5 .. 1e6).
+    next head for a lattice point at the one after (paper row: 10-12 mm for w_c = 3e4 .. 1e6);
+    even far_weight = 0.05 puts 5-8 of the 309 built-in rows' heads over 10 mm (0 gives 2, the
+    two heads with a weed 2 cm beside them).
     """
     n = gamma.shape[1]
     z0 = np.asarray(z12_0, dtype=float)

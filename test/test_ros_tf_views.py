@@ -124,10 +124,9 @@ class TestTfHeadsAndHarvestLog:
             true = sim.core.metrics()["d_lc"]
             est = [ln["d_lc_m"] for ln in sorted(lines, key=lambda ln: ln["field_y_m"])]
             # through DDS the executor may run a frame's detections before the odometry of
-            # the same stamp: mpc_core then places that frame with the previous pose (40 ms
-            # older; 1-2 mrad of heading at 1 m ahead while turning), so the heads - and the
-            # estimates - are off by up to ~3 mm here, against 0 in the cores' loop
-            # (test_harvest_log.py, bench_harvest_log.py).
+            # the same stamp: mpc_core places such a frame at the next step with the pose at
+            # its stamp (test_node_wiring.py); the DDS loop's timing still differs from the
+            # cores' loop (0 mm there: test_harvest_log.py), so 5 mm here
             assert np.allclose(est, true, atol=0.005), (lines, true, heads)
             # markers: accepted heads and a target while tracking, in odom
             shown = [m for arr in markers for m in arr.markers if m.action == 0]

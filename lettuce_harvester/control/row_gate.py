@@ -33,7 +33,13 @@ import numpy as np
 
 from ..params import param
 from ..perception.tracking import Track
-from .row_model import fit_row, plant_spacing, quadratic_prediction, spacing_phase
+from .row_model import (
+    fit_row,
+    median,
+    plant_spacing,
+    quadratic_prediction,
+    spacing_phase,
+)
 
 __all__ = ["RowGate", "RowGateParams", "fit_row"]
 
@@ -236,7 +242,7 @@ class RowGate:
         y_last = float(before[-1, 1])
         k = (before[-p.history:, 1] - y_last) / spacing
         residual = (k - np.round(k)) * spacing
-        offset = float(np.median(residual))
+        offset = median(residual)
         rms = float(np.sqrt(np.mean(np.square(residual - offset))))
         return y_last, spacing, offset, math.hypot(p.spacing_scatter_m, rms)
 

@@ -70,12 +70,16 @@ def _setup(context, *args, **kwargs):
            "node.can_interface": arg["can_interface"], "node.can_channel": arg["can_channel"],
            "node.publish_clock": sim_time, "node.lockstep": as_bool(arg["lockstep"]),
            "node.real_time_factor": float(arg["real_time_factor"])}
+    mpc = {"node.harvest_log_file": arg["harvest_log_file"]} if arg["harvest_log_file"] else {}
+    if sim_time:
+        # /clock is published after the step's data, on its own topic: on a busy machine the
+        # controller's clock can lag the stamps by a few steps, F times that at real-time
+        # factor F; allow half a wall second of it before an input counts as from the future
+        mpc["node.max_future_s"] = min(10.0, max(0.1, 0.5 * float(arg["real_time_factor"])))
     specs = [
         ("sim_vehicle", [arg["sim_params"], nodes_file], sim, False),
         ("camera_node", [arg["camera_params"], nodes_file], {}, sim_time),
-        ("mpc_controller", [arg["mpc_params"], nodes_file],
-         {"node.harvest_log_file": arg["harvest_log_file"]} if arg["harvest_log_file"] else {},
-         sim_time),
+        ("mpc_controller", [arg["mpc_params"], nodes_file], mpc, sim_time),
         ("can_bridge", [arg["can_params"], nodes_file], bus, sim_time),
     ]
     actions = []

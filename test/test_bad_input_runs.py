@@ -352,8 +352,6 @@ def test_interrupted_run_records_no_bag_and_stops_at_once(
     went on to regenerate and verify every frame before writing a bag of the partial run),
     exit 130, stderr says the bag was not written."""
     pytest.importorskip("rosbags")
-    import time
-
     import lettuce_harvester.tools.bag_cmd as bag_cmd
     from lettuce_harvester.sim.ideal_camera import IdealCamera
 
@@ -372,9 +370,8 @@ def test_interrupted_run_records_no_bag_and_stops_at_once(
     monkeypatch.setattr(IdealCamera, "observe", observe)
     monkeypatch.setattr(bag_cmd, "record_run", no_record)
     bag = tmp_path / "bag"
-    t0 = time.perf_counter()
     assert main(["simulate", "--scenario", "paper", "--bag", str(bag), "--json"]) == 130
-    assert time.perf_counter() - t0 < 1.0
+    assert calls["n"] == 200  # at once: no frame observed (regenerated) after the Ctrl-C
     cap = capsys.readouterr()
     assert json.loads(cap.out)["reason"] == "interrupted"
     assert "bag not written" in cap.err and not bag.exists()

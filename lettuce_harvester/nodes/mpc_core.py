@@ -141,6 +141,7 @@ class MpcCore:
         self.clock = ClockWatch(config.node.clock_jump_s)
         self.jump_at_s: float | None = None  # ROS time of the last jump
         self._after_jump = False  # STOP (clock_jump) until inputs stamped after it arrive
+        self.last_rejection = ""  # the reason of the newest refused input
         self.harvest = HarvestLog(config.node.harvest_tolerance_m)
         self.harvest_writer: JsonlWriter | None = None
         self._open_harvest_file(config.node.harvest_log_file)
@@ -203,6 +204,7 @@ class MpcCore:
     def reject(self, reason: str) -> None:
         """Count a refused input (conversion errors included)."""
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.last_rejection = reason
 
     def _finite_input(self, what: str, stamp_s: float, now_s: float, mono_s: float) -> bool:
         """False (counted) when an input's clocks or stamp are not finite numbers."""

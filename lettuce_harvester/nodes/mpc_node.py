@@ -135,10 +135,12 @@ class MpcControllerNode(Node):
             self.get_logger().warning(f"dropped lettuce/detections: {exc}",
                                       throttle_duration_sec=self._throttle_s)
             return
-        if not self.core.on_detections(stamp, pts, now_s(self), mono_s()):
-            self.get_logger().warning("dropped lettuce/detections: stamped in the future or "
-                                      "out of order (check the clocks / use_sim_time)",
-                                      throttle_duration_sec=self._throttle_s)
+        now = now_s(self)
+        if not self.core.on_detections(stamp, pts, now, mono_s()):
+            self.get_logger().warning(
+                f"dropped lettuce/detections stamped {stamp:.3f} s at ROS time {now:.3f} s: "
+                f"{self.core.last_rejection} (check the clocks / use_sim_time)",
+                throttle_duration_sec=self._throttle_s)
 
     def _on_odom(self, msg: Odometry) -> None:
         try:
@@ -148,10 +150,12 @@ class MpcControllerNode(Node):
             self.get_logger().warning(f"dropped odom: {exc}",
                                       throttle_duration_sec=self._throttle_s)
             return
-        if not self.core.on_odom(stamp, pose, now_s(self), mono_s()):
-            self.get_logger().warning("dropped odom: stamped in the future or out of order "
-                                      "(check the clocks / use_sim_time)",
-                                      throttle_duration_sec=self._throttle_s)
+        now = now_s(self)
+        if not self.core.on_odom(stamp, pose, now, mono_s()):
+            self.get_logger().warning(
+                f"dropped odom stamped {stamp:.3f} s at ROS time {now:.3f} s: "
+                f"{self.core.last_rejection} (check the clocks / use_sim_time)",
+                throttle_duration_sec=self._throttle_s)
             return
         if self.core.config.node.publish_odom_tf:
             self._tf.sendTransform(cv.odometry_to_transform(self.factory, msg))

@@ -27,7 +27,7 @@ mpc_controller:
       switch_penalty: 0.2        # lambda per unit |d mu2|; 0 = the paper's cost
       solver: sphere             # sphere (exact) | neighbourhood (paper) | enumeration
       time_budget_s: 0.02        # per solve, s
-      max_nodes: 200000          # sphere decoder node budget per solve
+      max_nodes: 2000            # sphere decoder node budget per solve (bounds its time)
       actuator_delay_s: 0.0      # command-to-track latency to predict over, s
       max_blind_distance_m: 1.5  # travel with no head in view before STOP, m
       max_lost_distance_m: 0.1   # travel with row-like heads in view, all refused -> STOP (row_lost), m

@@ -142,15 +142,17 @@ def test_latency_prediction_uses_the_commands_already_sent() -> None:
     assert c2._predict_over_delay(0.08, START) == START
 
 
-def test_solve_over_budget_is_a_counted_deadline_miss() -> None:
+def test_solve_over_its_node_budget_is_flagged_but_not_a_deadline_miss() -> None:
     """A solve that hits its node budget returns the best sequence so far, flagged and counted
-    as a deadline miss."""
+    (budget_exceeded); a node budget is deterministic and bounds the time, so it is no
+    deadline miss and no timing dependence (timed_out)."""
     c = RowController(MpcParams())
     c._planner.solver.max_nodes = 1
     for k in range(12):
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
     assert c.stats.solves == 12
-    assert c.stats.budget_exceeded >= 1 and c.stats.deadline_misses >= c.stats.budget_exceeded
+    assert c.stats.budget_exceeded >= 1 and c.stats.timed_out == 0
+    assert c.stats.deadline_misses == 0
     assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 
 
@@ -162,7 +164,7 @@ def test_enumeration_in_the_loop_keeps_the_time_budget() -> None:
     for k in range(10):
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0]])))
     assert time.perf_counter() - t0 < 2.0  # 10 steps; a full solve each would take ~6 s
-    assert c.stats.solves == 10 and c.stats.budget_exceeded == 10
+    assert c.stats.solves == 10 and c.stats.budget_exceeded == 10 == c.stats.timed_out
     assert c.stats.deadline_misses == 10 and not out.plan.result.optimal
     assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 

@@ -53,8 +53,9 @@ class ControllerStats:
 
     steps: int = 0
     solves: int = 0
-    deadline_misses: int = 0  # solve took longer than the control period or hit its budget
-    budget_exceeded: int = 0
+    deadline_misses: int = 0  # solve took longer than the control period or its time budget
+    budget_exceeded: int = 0  # solves stopped at their node or time budget (not proven optimal)
+    timed_out: int = 0  # ... at the time budget: results depend on the machine's load
     nonfinite_detections: int = 0
     outside_window: int = 0  # detections beyond the camera window (l_c x b_c), not used
     detections_dropped: int = 0  # in the window, over tracking.max_detections_per_frame
@@ -216,9 +217,11 @@ class RowController:
         st.solves += 1
         if self.keep_solve_times:
             st.solve_ms.append(plan.solve_time_ms)
-        if plan.result.budget_exceeded:
+        if plan.result.budget_exceeded:  # node or time budget: the best sequence found
             st.budget_exceeded += 1
-        if plan.result.budget_exceeded or plan.solve_time_ms > 1000.0 * self.mpc.control_period_s:
+        if plan.result.timed_out:
+            st.timed_out += 1
+        if plan.result.timed_out or plan.solve_time_ms > 1000.0 * self.mpc.control_period_s:
             st.deadline_misses += 1
         return ControlOutput(TrackCommand.from_steer(int(plan.u[0])), status, ahead, plan, pred)
 

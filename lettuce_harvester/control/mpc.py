@@ -60,7 +60,9 @@ class MpcParams:
                         choices=tuple(SOLVERS))
     time_budget_s: float = param(0.02, "solver time budget; on overrun the best sequence found "
                                  "so far is used and a deadline miss is counted, s", 0.0005, 1.0)
-    max_nodes: int = param(200000, "sphere decoder node budget per solve", 100, 100000000)
+    max_nodes: int = param(2000, "sphere decoder node budget per solve: a deterministic bound on "
+                           "its time (1-2 us a node; the warm-started best when reached)",
+                           100, 100000000)
     actuator_delay_s: float = param(0.0, "command-to-track latency predicted over with the "
                                     "commands already sent, s", 0.0, 2.0)
     max_blind_distance_m: float = param(1.5, "travel with no head in view before STOP (end of "

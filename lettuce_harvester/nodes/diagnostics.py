@@ -78,6 +78,7 @@ def mpc_status(node_name: str, status: str, command: str, stats: Any, gate_rejec
     values: dict[str, Any] = {
         "status": status, "command": command, "steps": stats.steps, "solves": stats.solves,
         "deadline_misses": stats.deadline_misses, "budget_exceeded": stats.budget_exceeded,
+        "timed_out": stats.timed_out,
         "detections_total": stats.detections,
         "detections_per_frame": stats.detections / frames,
         "nonfinite_detections": stats.nonfinite_detections, "invalid_poses": stats.invalid_poses,

@@ -221,11 +221,12 @@ def verify_detections(result: SimResult, dets: Sequence[Detections]) -> Verifica
     log = result.log
     ctl = make_controller(result.config)
     mism, first, budget_at = 0, None, None
-    orig_budget = [bool(o.plan is not None and o.plan.result.budget_exceeded)
+    # a solve cut short by the clock may differ on replay; a node budget is deterministic
+    orig_budget = [bool(o.plan is not None and o.plan.result.timed_out)
                    for o in log.outputs] if log.outputs else None
     for k, (t, p, d) in enumerate(zip(log.t, log.pose, dets, strict=True)):
         out = ctl.step(t, p, d)
-        hit = out.plan is not None and out.plan.result.budget_exceeded
+        hit = out.plan is not None and out.plan.result.timed_out
         if orig_budget is not None:
             hit = hit or orig_budget[k]
         if hit and budget_at is None:
@@ -237,7 +238,7 @@ def verify_detections(result: SimResult, dets: Sequence[Detections]) -> Verifica
                 break  # not explained by a solver budget: the frames are wrong, stop early
     timing = first is not None and (
         (budget_at is not None and budget_at <= first)
-        or (orig_budget is None and result.controller.stats.budget_exceeded > 0))
+        or (orig_budget is None and result.controller.stats.timed_out > 0))
     return Verification(log.steps, mism, first, bool(timing))
 
 
@@ -308,10 +309,11 @@ def _diag_status(k: int, log: Any, result: SimResult, solve: list[float | None],
     for j in range(k + 1):
         if solve[j] is not None:
             st.solves += 1
-            budget = bool(outs and outs[j].plan is not None
-                          and outs[j].plan.result.budget_exceeded)
-            st.budget_exceeded += int(budget)
-            st.deadline_misses += int(budget or solve[j] > 1000.0 * dt)
+            res = outs[j].plan.result if outs and outs[j].plan is not None else None
+            st.budget_exceeded += int(res is not None and res.budget_exceeded)
+            late = res is not None and res.timed_out
+            st.timed_out += int(late)
+            st.deadline_misses += int(late or solve[j] > 1000.0 * dt)
         st.detections += len(dets[j].points)
         st.invalid_poses += int(log.status[j] == "invalid_pose")
     recent = st.deadline_misses - since

@@ -190,6 +190,7 @@ def evaluate_task(task: tuple[int, int, dict[str, Any], TuneRow]) -> tuple[int, 
             "deadline_misses", "solve_time_ms")
     out = {k: m[k] for k in keep}
     out["budget_exceeded"] = res.controller.stats.budget_exceeded
+    out["timed_out"] = res.controller.stats.timed_out
     return i, j, out
 
 
@@ -216,7 +217,7 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "heads": heads, "heads_reached": reached,
             "deadline_misses": sum(r["deadline_misses"] for r in rows),
             "budget_exceeded": sum(r["budget_exceeded"] for r in rows),
-            "timing_dependent": any(r["budget_exceeded"] > 0 for r in rows),
+            "timing_dependent": any(r.get("timed_out", 0) > 0 for r in rows),
             "complete": all(r["complete"] for r in rows),
             "solve_p99_ms": max(r["solve_time_ms"]["p99"] for r in rows)}
 

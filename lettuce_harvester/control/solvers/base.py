@@ -21,6 +21,7 @@ class SolveResult:
     nodes: int  # search nodes (sphere decoder), neighbours evaluated, or sequences enumerated
     optimal: bool  # True when u is proven optimal
     budget_exceeded: bool = False  # the search stopped at its node or time budget
+    timed_out: bool = False  # ... at the time budget (a clock: runs may differ by machine load)
 
 
 def deadline_of(time_budget_s: float | None) -> float:

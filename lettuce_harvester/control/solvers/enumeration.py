@@ -86,4 +86,4 @@ class EnumerationSolver:
                 best_val = float(vals[i])
                 best_u = np.concatenate((hd, tail[i]))
         return SolveResult(best_u.astype(np.int8), problem.objective(best_u), evaluated,
-                           optimal=not stopped, budget_exceeded=stopped)
+                           optimal=not stopped, budget_exceeded=stopped, timed_out=stopped)

@@ -45,5 +45,6 @@ class NeighbourhoodSolver:
         deadline = deadline_of(time_budget_s)
         u0 = np.rint(self.relaxed(problem, warm_start))  # a fixed, small number of iterations
         u, val, evaluated = local_search(problem, u0, self.max_moves, deadline)
+        late = time.perf_counter() > deadline
         return SolveResult(u.astype(np.int8), val, evaluated + 1, optimal=False,
-                           budget_exceeded=time.perf_counter() > deadline)
+                           budget_exceeded=late, timed_out=late)

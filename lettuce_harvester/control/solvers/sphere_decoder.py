@@ -109,7 +109,7 @@ class SphereDecoder:
 
         # Work in f - f(x); accept only strict improvements beyond rounding noise.
         best = f0 - f_x - 1e-9 * (1.0 + abs(f0))
-        improved = stopped = False
+        improved = stopped = timed_out = False
         nodes = 0
         last = n - 1
         level, partial, prev = 0, 0.0, float(problem.u_prev)
@@ -171,6 +171,7 @@ class SphereDecoder:
                     continue
                 if nodes >= max_nodes or (nodes & 255 == 0 and time.perf_counter() > deadline):
                     stopped = True
+                    timed_out = nodes < max_nodes
                     level = -1
                     break
                 d[level] = v - x[level]
@@ -183,4 +184,4 @@ class SphereDecoder:
         # The search tracks the objective exactly (relative to f(x)); no re-evaluation needed.
         objective = f_x + best if improved else f0
         return SolveResult(np.array(best_u, dtype=np.int8), objective, nodes,
-                           optimal=not stopped, budget_exceeded=stopped)
+                           optimal=not stopped, budget_exceeded=stopped, timed_out=timed_out)

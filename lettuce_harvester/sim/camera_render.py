@@ -13,8 +13,9 @@ of row each) and every frame is a single ``cv2.remap`` of a chunk through a fixe
 ground lookup (the camera is rigid on the vehicle) plus lighting, noise and blur, a few ms per
 640x480 frame. Everything is deterministic for a given seed.
 
-Limitations: plants are flat (no parallax from head height, no self-occlusion), lighting is a
-gain map (no specular highlights), and there are no neighbouring rows.
+Limitations: plants are flat layers (on the ground, or raised to ``head_height_m`` for
+parallax; no self-occlusion, no ball relief), lighting is a gain map with hard cast shadows
+approximated in the image (no specular highlights), and there are no neighbouring rows.
 """
 
 from __future__ import annotations
@@ -40,6 +41,14 @@ RES_M = 0.00125
 
 _SHIFT = 4  # fixed-point bits for sub-pixel polygon drawing
 _SOIL, _LEAF, _BALL, _WEED, _STONE = 0, 1, 2, 3, 4
+_SHADOW_RANK = np.zeros(256, np.uint8)
+_SHADOW_RANK[_LEAF], _SHADOW_RANK[_BALL] = 1, 2  # what stands higher casts the shadow
+
+_g = (np.arange(15) - 7.0) / 7.0
+_DISC = np.stack(np.meshgrid(_g, _g), axis=-1).reshape(-1, 2)
+_DISC = _DISC[np.hypot(_DISC[:, 0], _DISC[:, 1]) <= 1.0]
+"""Sample points of the unit disc (for the visible fraction of a ball cut by the border)."""
+del _g
 
 
 # ------------------------------------------------------------------------------ conditions
@@ -53,6 +62,14 @@ class RenderConditions:
     (1 = no shadow); shadow_seed: which shadow shape; noise_sigma: Gaussian sensor noise,
     intensity units (0..255); blur_px: motion-blur length along the travel direction, pixels
     (1 = none); tint: per-channel (b, g, r) white-balance gains.
+
+    Hard cast shadows of a low sun (direct light blocked, only the bluish sky light left):
+    cast_shadow: light left in the shadows the plants cast (the head ball on the leaves around
+    it, the leaves on the soil; 1 = none); machine_shadow: light left in the hard-edged shadow
+    of the machine's body, a half-plane across the image chosen by shadow_seed (1 = none);
+    sun_azimuth_rad: direction the shadows fall in the image (0 = towards +u, pi/2 = towards
+    +v); sun_elevation_deg: the sun's height above the horizon (the shadow of a step of
+    height d is d / tan(elevation) long).
     """
 
     illumination: float = 1.0
@@ -61,6 +78,10 @@ class RenderConditions:
     noise_sigma: float = 2.0
     blur_px: int = 1
     tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    cast_shadow: float = 1.0
+    machine_shadow: float = 1.0
+    sun_azimuth_rad: float = 0.8
+    sun_elevation_deg: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -100,9 +121,11 @@ def draw_conditions(rng: np.random.Generator, ranges: ConditionRanges) -> Render
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """Heads near the image: vehicle-frame centres (n, 2) m, pixel centres (n, 2) px, head-ball
-    and rosette radii (n,) m, whether the centre lies in the paper's camera window, and the
-    field index of each head."""
+    """Heads near the image: vehicle-frame centres (n, 2) m (the ground point below the head),
+    pixel centres (n, 2) px (where the camera sees the head, at the renderer's head height),
+    head-ball and rosette radii (n,) m, whether the centre lies in the paper's camera window,
+    the field index of each head, and the fraction (n,) of each ball's area inside the image
+    (below 1: cut by the image border)."""
 
     heads_vehicle: np.ndarray
     heads_px: np.ndarray
@@ -112,6 +135,7 @@ class GroundTruth:
     index: np.ndarray
     weeds_vehicle: np.ndarray
     closed_canopy: bool
+    visible_fraction: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -150,6 +174,8 @@ class _Canvas:
         self.x0, self.y1 = x0, y1
         self.color = np.zeros((height, width, 3), np.uint8)
         self.material = np.zeros((height, width), np.uint8)
+        self.alpha: np.ndarray | None = None  # coverage of a raised plant layer, 0..255
+        self.top: _Canvas | None = None  # the raised plant layer above this ground chunk
 
     def px(self, pts: np.ndarray) -> np.ndarray:
         """Field points (n, 2) -> fixed-point pixel coordinates for cv2 drawing."""
@@ -228,11 +254,29 @@ def _ellipse_blob(cx: float, cy: float, radius: float, rng: np.random.Generator,
                             cy + local[:, 0] * s + local[:, 1] * c))
 
 
-def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: bool) -> None:
-    """The head ball: paler than the wrapper leaves (from light green to pale yellow-green),
-    radial shading, faint leaf folds, slightly oval, a few wrapper-leaf tips over its rim."""
+VARIETIES = ("green", "pale", "red")
+"""Lettuce looks: ``green`` (iceberg: green wrapper leaves, light green to pale yellow-green
+ball), ``pale`` (a blanched head whose ball is whitish, barely green: r ~ g ~ b), ``red`` (a
+red variety: anthocyanin makes the wrapper leaves red-purple, green the minimum channel, with a
+greenish-bronze inner leaf ring; the ball stays pale green)."""
+
+_OUTER_LEAF = {"green": ((45, 95, 28), (85, 150, 55)), "pale": ((45, 95, 28), (85, 150, 55)),
+               "red": ((115, 45, 70), (165, 80, 105))}
+_INNER_LEAF = {"green": ((65, 125, 40), (100, 165, 65)), "pale": ((65, 125, 40), (100, 165, 65)),
+               "red": ((110, 100, 55), (150, 145, 80))}
+_FILLER_LEAF = {"green": ((40, 88, 25), (80, 140, 50)), "pale": ((40, 88, 25), (80, 140, 50)),
+                "red": ((105, 40, 65), (150, 75, 95))}
+
+
+def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: bool,
+                variety: str = "green") -> None:
+    """The head ball: paler than the wrapper leaves (from light green to pale yellow-green;
+    whitish for the ``pale`` variety), radial shading, faint leaf folds, slightly oval, a few
+    wrapper-leaf tips over its rim."""
     r = plant.ball_radius
     lo, hi = ((130, 178, 85), (190, 220, 140)) if young else ((140, 185, 90), (205, 228, 150))
+    if variety == "pale":
+        lo, hi = (198, 206, 165), (236, 238, 214)
     bgr = _rgb(rng, lo, hi)
     outline = _ellipse_blob(plant.x, plant.y, r, rng, rng.uniform(1.0, 1.15))
     cv.poly(outline, tuple(0.86 * c for c in bgr), _BALL)
@@ -250,7 +294,8 @@ def _paint_ball(cv: _Canvas, plant: _Plant, rng: np.random.Generator, young: boo
         pts = np.column_stack((plant.x + off[0] + rr * np.cos(arc),
                                plant.y + off[1] + rr * np.sin(arc)))
         cv.line(pts, fold, 0.0015)
-    wrap = _rgb(rng, (75, 140, 50), (105, 170, 70))
+    wrap_lo, wrap_hi = _INNER_LEAF["red"] if variety == "red" else ((75, 140, 50), (105, 170, 70))
+    wrap = _rgb(rng, wrap_lo, wrap_hi)
     for _ in range(int(rng.integers(0, 5))):
         a = rng.uniform(0, 2 * np.pi)
         base = np.array([plant.x + 1.25 * r * math.cos(a), plant.y + 1.25 * r * math.sin(a)])
@@ -269,7 +314,8 @@ def _paint_glints(cv: _Canvas, plant: _Plant, reach: float, rng: np.random.Gener
                 (tone * 0.8, tone, tone * 0.9), _BALL)
 
 
-def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> None:
+def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float,
+                 variety: str = "green") -> None:
     """A lettuce: outer wrapper leaves, inner wrapper leaves, then the head ball."""
     rng = np.random.default_rng(plant.seed)
     centre = np.array([plant.x, plant.y])
@@ -282,17 +328,17 @@ def _paint_plant(cv: _Canvas, plant: _Plant, mature: bool, spacing: float) -> No
         length = reach * rng.uniform(0.78, 1.04)
         width = length * rng.uniform(0.65, 0.95)
         base = centre + 0.15 * plant.ball_radius * np.array([math.cos(a), math.sin(a)])
-        color = _rgb(rng, (45, 95, 28), (85, 150, 55))
+        color = _rgb(rng, *_OUTER_LEAF[variety])
         _paint_leaf(cv, base, a, length, width, color, rng)
     n_inner = int(rng.integers(5, 9))
     for k in range(n_inner):
         a = 2 * np.pi * k / n_inner + rng.normal(0.0, 0.3)
         length = plant.ball_radius * rng.uniform(1.45, 1.8)
         width = length * rng.uniform(0.8, 1.1)
-        color = _rgb(rng, (65, 125, 40), (100, 165, 65))
+        color = _rgb(rng, *_INNER_LEAF[variety])
         _paint_leaf(cv, centre, a, length, width, color, rng)
     _paint_glints(cv, plant, reach, rng)
-    _paint_ball(cv, plant, rng, young=not mature)
+    _paint_ball(cv, plant, rng, young=not mature, variety=variety)
 
 
 def _paint_weed(cv: _Canvas, x: float, y: float, seed: int | list[int]) -> None:
@@ -345,6 +391,22 @@ def _paint_clutter(cv: _Canvas, x0: float, x1: float, y0: float, y1: float, seed
                 cv.line(np.array([[x, y] - d, [x, y] + d]), bgr, 0.002, _STONE)
 
 
+def _sweep(mask: np.ndarray, length_px: float, azimuth_rad: float) -> np.ndarray:
+    """The union of ``mask`` (uint8 0/1) shifted by 0..``length_px`` pixels towards
+    ``azimuth_rad`` (image angle, 0 = +u), sampled every 2 px: each pass shifts the union so
+    far by its own extent + 2 px, so about log2(length / 2 px) passes."""
+    out = mask
+    h, w = mask.shape
+    total = 0.0
+    while total < length_px:
+        d = min(total + 2.0, length_px - total)
+        m = np.float32([[1, 0, d * math.cos(azimuth_rad)], [0, 1, d * math.sin(azimuth_rad)]])
+        out = cv2.max(out, cv2.warpAffine(out, m, (w, h), flags=cv2.INTER_NEAREST,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0))
+        total += d
+    return out
+
+
 def _noise_tile(rng: np.random.Generator, size: int, sigma_px: float) -> np.ndarray:
     """Periodic Gaussian noise (size x size, float32, unit std) smoothed over ``sigma_px``."""
     n = rng.standard_normal((size, size)).astype(np.float32)
@@ -371,14 +433,28 @@ class SceneRenderer:
 
     ``weeds_per_m2``, ``stones_per_m2`` and ``straw_per_m2`` add random clutter on top of the
     field's own weeds. The head sizes are drawn per head: young 15-22 cm, mature 22-30 cm in
-    diameter; the head ball is 45-60 % of the diameter.
+    diameter; the head ball is 45-60 % of the diameter. ``variety`` is one of VARIETIES.
+
+    ``head_height_m`` (m, >= 0): the plants (leaves and ball) are drawn as a layer at this
+    height above the ground instead of on it, seen through the camera with the right
+    perspective (each layer is remapped through its own plane), so a head's image is displaced
+    outwards from the nadir as a pinhole camera sees a point at that height (parallax); soil,
+    stones and weeds stay at z = 0. ``truth`` then gives the ground point below each head and
+    the pixel where the camera sees it.
     """
 
     def __init__(self, fld: Field, camera_model: CameraModel | None = None, seed: int = 0,
                  style: str = "auto", weeds_per_m2: float = 3.0, stones_per_m2: float = 30.0,
-                 straw_per_m2: float = 4.0, chunk_cache: int = 3) -> None:
+                 straw_per_m2: float = 4.0, chunk_cache: int = 3, variety: str = "green",
+                 head_height_m: float = 0.0) -> None:
         if style not in ("auto", "young", "mature"):
             raise ValueError(f"style {style!r} must be 'auto', 'young' or 'mature'")
+        if variety not in VARIETIES:
+            raise ValueError(f"variety {variety!r} must be one of {', '.join(VARIETIES)}")
+        if not 0.0 <= head_height_m < 0.9 * (camera_model or CameraModel()).position[2]:
+            raise ValueError(f"head_height_m {head_height_m} must be >= 0 and below the camera")
+        self.variety = variety
+        self.head_height_m = float(head_height_m)
         self.field = fld
         self.camera = camera_model or CameraModel()
         self.seed = int(seed) % (2**63)  # SeedSequence needs a non-negative seed
@@ -427,6 +503,12 @@ class SceneRenderer:
         self._sky = far.reshape(h, w)
         ground[far] = 1.0e4  # maps outside every chunk
         self._lookup = ground.reshape(h, w, 2).astype(np.float32)
+        self._lookup_top = self._lookup
+        if self.head_height_m > 0.0:
+            top = self.camera.pixel_to_ground(np.column_stack((uu.ravel(), vv.ravel())),
+                                              self.head_height_m)
+            top[far | ~np.isfinite(top).all(axis=1)] = 1.0e4
+            self._lookup_top = top.reshape(h, w, 2).astype(np.float32)
         ok = ground[~far]
         if len(ok) == 0:
             raise ValueError("the camera does not see the ground")
@@ -473,15 +555,24 @@ class SceneRenderer:
         _paint_clutter(cv, x0, x0 + width * RES_M, y0, y1, self.seed, self.soil_bgr,
                        self.stones_per_m2, self.straw_per_m2)
         self._paint_weeds(cv, x0, x0 + width * RES_M, y0, y1)
+        # plants raised above the ground: a second, transparent canvas (see render)
+        top = _Canvas(x0, y1, width, height) if self.head_height_m > 0.0 else cv
         # overlap order between neighbours: pseudo-random but fixed (by plant seed)
         order = sorted(range(len(self.plants)), key=lambda i: self.plants[i].seed)
         if self.mature:
-            self._paint_filler(cv, y0 - margin, y1 + margin)
+            self._paint_filler(top, y0 - margin, y1 + margin)
         for i in order:
             p = self.plants[i]
             if y0 - margin <= p.y <= y1 + margin:
-                _paint_plant(cv, p, self.mature, self.spacing)
+                _paint_plant(top, p, self.mature, self.spacing, self.variety)
         self._texture(cv)
+        if top is not cv:
+            # premultiplied alpha: colour and coverage are blurred alike by _texture
+            plant = (top.material == _LEAF) | (top.material == _BALL)
+            top.alpha = cv2.GaussianBlur(np.where(plant, np.float32(255), np.float32(0)),
+                                         (0, 0), 0.7).astype(np.uint8)
+            self._texture(top)
+            cv.top = top
         return cv
 
     def _paint_weeds(self, cv: _Canvas, x0: float, x1: float, y0: float, y1: float) -> None:
@@ -512,7 +603,7 @@ class SceneRenderer:
                 x = float(near[0]) + rng.uniform(-0.26, 0.26)
                 a = rng.uniform(0, 2 * np.pi)
                 ln = rng.uniform(0.08, 0.14)
-                color = _rgb(rng, (40, 88, 25), (80, 140, 50))
+                color = _rgb(rng, *_FILLER_LEAF[self.variety])
                 _paint_leaf(cv, np.array([x, y]), a, ln, ln * 0.85, color, rng)
 
     def _texture(self, cv: _Canvas) -> None:
@@ -578,15 +669,72 @@ class SceneRenderer:
                       [-s / RES_M, -c / RES_M, (cv.y1 - pose.y) / RES_M]], np.float32)
         maps = cv2.transform(self._lookup, a)
         img = cv2.remap(cv.color, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        shadows = cond.cast_shadow < 0.999
+        material = (cv2.remap(cv.material, maps, None, cv2.INTER_NEAREST,
+                              borderMode=cv2.BORDER_REFLECT) if shadows else None)
+        if cv.top is not None and cv.top.alpha is not None:
+            maps_top = cv2.transform(self._lookup_top, a)
+            top = cv2.remap(cv.top.color, maps_top, None, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REFLECT)
+            alpha = cv2.remap(cv.top.alpha, maps_top, None, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REFLECT)
+            keep = cv2.merge([(np.float32(255) - alpha.astype(np.float32))
+                              * np.float32(1.0 / 255.0)] * 3)
+            img = cv2.add(cv2.multiply(img.astype(np.float32), keep),
+                          top.astype(np.float32))
+            img = np.clip(img, 0.0, 255.0).astype(np.uint8)
+            if material is not None:
+                top_mat = cv2.remap(cv.top.material, maps_top, None, cv2.INTER_NEAREST,
+                                    borderMode=cv2.BORDER_REFLECT)
+                material = np.where(alpha > 127, top_mat, material)
         if self._sky.any():
             img[self._sky] = (200, 170, 150)
         if cond.blur_px > 1:
             img = cv2.blur(img, (1, int(cond.blur_px)))
-        img = self._expose(img, cond, frame)
+        img = self._expose(img, cond, frame, material)
         return RenderedFrame(img, self.truth(pose), cond)
 
-    def _expose(self, img: np.ndarray, cond: RenderConditions, frame: int) -> np.ndarray:
-        """Apply exposure, white balance, shadow and sensor noise; clip, then cast to uint8."""
+    def _hard_shadows(self, cond: RenderConditions, material: np.ndarray | None
+                      ) -> np.ndarray | None:
+        """Light left per pixel (h, w) float32 in [0, 1] under the hard shadows of a low sun,
+        or None without any: the plants' cast shadows and the machine's.
+
+        A plant is a solid of height ``max(0.08 m, head height)``: its shadow on the soil is
+        its footprint swept away from the sun over ``height / tan(elevation)``; the ball,
+        standing 40 % of that above the leaves, shades the leaves over 40 % of the length.
+        Plants outside the image cast none. The machine's shadow is a half-plane with a 3 px
+        penumbra (its body is ~1 m above the ground)."""
+        w, h = self.camera.size
+        light = None
+        if cond.cast_shadow < 0.999 and material is not None:
+            rank = cv2.LUT(material, _SHADOW_RANK)
+            height = max(0.08, self.head_height_m)
+            centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
+            gsd = float(self.camera.metres_per_pixel(centre)[0])
+            length = height / math.tan(math.radians(max(5.0, cond.sun_elevation_deg))) / gsd
+            plant = _sweep(np.where(rank >= 1, np.uint8(1), np.uint8(0)), length,
+                           cond.sun_azimuth_rad)
+            ball = _sweep(np.where(rank >= 2, np.uint8(1), np.uint8(0)), 0.4 * length,
+                          cond.sun_azimuth_rad)
+            mask = (((rank == 0) & (plant > 0)) | ((rank == 1) & (ball > 0))).astype(np.float32)
+            mask = cv2.GaussianBlur(mask, (0, 0), 0.8)
+            light = np.float32(1.0) - np.float32(1.0 - cond.cast_shadow) * mask
+        if cond.machine_shadow < 0.999:
+            rng = np.random.default_rng([cond.shadow_seed, 11])
+            ang = rng.uniform(0, 2 * np.pi)
+            nu, nv = math.cos(ang), math.sin(ang)
+            pu, pv = rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)
+            uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+            side = (uu - np.float32(pu)) * np.float32(nu) + (vv - np.float32(pv)) * np.float32(nv)
+            mask = cv2.GaussianBlur(np.where(side > 0, np.float32(1), np.float32(0)), (0, 0), 3.0)
+            m = np.float32(1.0) - np.float32(1.0 - cond.machine_shadow) * mask
+            light = m if light is None else np.minimum(light, m)
+        return light
+
+    def _expose(self, img: np.ndarray, cond: RenderConditions, frame: int,
+                material: np.ndarray | None = None) -> np.ndarray:
+        """Apply exposure, white balance, shadows and sensor noise; clip, then cast to uint8.
+        ``material`` (per-pixel labels of what is seen) places the plants' cast shadows."""
         h, w = img.shape[:2]
         out = cv2.multiply(img.astype(np.float32), self._vignette)
         gain_map = self._gain_map(cond)
@@ -595,6 +743,10 @@ class SceneRenderer:
             out = cv2.multiply(out, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
         else:
             out = cv2.multiply(out, gain_map)
+        light = self._hard_shadows(cond, material)
+        if light is not None:
+            blue = np.float32(1.25) - np.float32(0.25) * light  # the sky lights the shadows
+            out = cv2.multiply(out, cv2.merge((light * blue, light, light)))
         if cond.noise_sigma > 0:
             rng = np.random.default_rng([self.seed, 8, frame])
             bank = self._noise[int(rng.integers(0, len(self._noise)))]
@@ -606,17 +758,24 @@ class SceneRenderer:
     def truth(self, pose: Pose) -> GroundTruth:
         """Heads whose ball is at least partly in the image, in the vehicle frame and pixels."""
         window, geometry = CameraWindow(), VehicleGeometry()
+        z = self.head_height_m
         if len(self.field.lettuce):
             rel = field_to_vehicle(self.field.lettuce, pose)
-            px = self.camera.ground_to_pixel(rel)
+            px = self.camera.ground_to_pixel(rel, z)
         else:
             rel = np.zeros((0, 2))
             px = np.zeros((0, 2))
         w, h = self.camera.size
-        gsd = self.camera.metres_per_pixel(np.nan_to_num(px, nan=-1e4))
+        gsd = self.camera.metres_per_pixel(np.nan_to_num(px, nan=-1e4), z)
         margin = self.ball_radius / np.where(np.isfinite(gsd), gsd, 1.0)
         vis = (np.isfinite(px).all(axis=1) & (px[:, 0] > -margin) & (px[:, 0] < w - 1 + margin)
                & (px[:, 1] > -margin) & (px[:, 1] < h - 1 + margin))
+        # share of each ball's disc (sampled on a grid, seen at its height) inside the image
+        disc = _DISC[None, :, :] * self.ball_radius[vis, None, None] + rel[vis, None, :]
+        dpx = self.camera.ground_to_pixel(disc.reshape(-1, 2), z).reshape(disc.shape)
+        inside = ((dpx[..., 0] >= -0.5) & (dpx[..., 0] <= w - 0.5) & (dpx[..., 1] >= -0.5)
+                  & (dpx[..., 1] <= h - 0.5))
+        fraction = inside.mean(axis=1) if len(disc) else np.zeros(0)
         weeds = field_to_vehicle(self.field.weeds, pose) if len(self.field.weeds) else \
             np.zeros((0, 2))
         return GroundTruth(heads_vehicle=rel[vis], heads_px=px[vis],
@@ -624,7 +783,7 @@ class SceneRenderer:
                            head_radius_m=self.head_radius[vis],
                            in_window=window.contains(rel[vis], geometry),
                            index=np.flatnonzero(vis), weeds_vehicle=weeds,
-                           closed_canopy=self.mature)
+                           closed_canopy=self.mature, visible_fraction=fraction)
 
 
 # ---------------------------------------------------------------------------- closed loop

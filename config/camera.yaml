@@ -44,9 +44,10 @@ camera_node:
       max_elongation: 1.45
       min_leaf_ring: 0.6
       border_margin_px: 2
+      border_min_visible: 0.5
       rosette_fallback: true
       min_confidence: 0.3
-      plane_height_m: 0.0
+      head_height_m: 0.0   # m above the ground (growth stage); see the README's Limits
       black_level: 6.0
       saturated_fraction: 0.5
       warn_interval_s: 5.0

@@ -15,7 +15,11 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    the ball, not cut by the border; this rejects weeds, stones, straw, glints and midribs;
 5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
    head whose ball is hidden) gives a head at its centre, with a lower confidence;
-6. centre by image moments, projected to the ground plane ``z = plane_height_m``.
+6. centre by image moments, the ray through it intersected with the plane of the heads,
+   ``z = head_height_m`` above the ground (set by the growth stage), giving the ground point
+   below the head: a head seen near the image edge is displaced outwards by parallax
+   (h / H times its distance from the nadir for a camera H above the ground), which a
+   flat-ground projection would keep as error. Sizes use the same plane.
 
 Works the same on open soil and under a closed canopy, because step 2 never needs soil.
 Bad input (wrong encoding or dtype, unexpected size, empty, black, saturated, NaN) returns no
@@ -36,7 +40,9 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
+from .border import measure_cut
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
+from .illumination import neutral_bright
 from .segmentation import (
     disk,
     excess_green,
@@ -108,12 +114,19 @@ class DetectorParams:
     min_leaf_ring: float = param(0.6, "smallest vegetation fraction in the ring around a ball",
                                  0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
-                                  "px) are cut off and rejected", 0, 100)
+                                  "px) are cut by it (see border_min_visible)", 0, 100)
+    border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
+                                      "at_border, centre and size from a circle fitted to its "
+                                      "visible arc) when at least this share of it is inside "
+                                      "the image; 1 = never", 0.5, 1.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
     min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
-    plane_height_m: float = param(0.0, "height of the plane the head centres are projected "
-                                  "onto (0 = ground; head tops are higher), m", -1.0, 2.0)
+    head_height_m: float = param(0.0, "height above the ground of the heads as the camera sees "
+                                 "them (the ball's outline), m, set by the growth stage "
+                                 "(about 0.05 young, 0.10-0.20 at harvest); head centres "
+                                 "are projected onto this plane and sizes measured on it",
+                                 0.0, 0.5)
     black_level: float = param(6.0, "mean intensity below which a frame is black, 0..255",
                                0.0, 255.0)
     saturated_fraction: float = param(0.5, "fraction of saturated pixels (all channels >= 250) "
@@ -137,7 +150,12 @@ class DetectorParams:
 @dataclass(frozen=True)
 class Head:
     """A detected head: pixel centre (u, v) in the input image, ground centre (x, y) in the
-    vehicle frame in metres, head-ball radius in metres, confidence in [0, 1]."""
+    vehicle frame in metres, head-ball radius in metres, confidence in [0, 1].
+
+    ``at_border``: the ball is cut by the image border; its centre and radius come from a
+    circle fitted to the visible arc, and ``visible_fraction`` is the share of that disc
+    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole).
+    """
 
     u: float
     v: float
@@ -145,12 +163,15 @@ class Head:
     y: float
     radius: float
     confidence: float
+    at_border: bool = False
+    visible_fraction: float = 1.0
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | bool]:
         """JSON-friendly dict (px, m)."""
         return {"u": round(self.u, 2), "v": round(self.v, 2), "x": round(self.x, 5),
                 "y": round(self.y, 5), "radius": round(self.radius, 5),
-                "confidence": round(self.confidence, 3)}
+                "confidence": round(self.confidence, 3), "at_border": self.at_border,
+                "visible_fraction": round(self.visible_fraction, 3)}
 
 
 @dataclass
@@ -206,7 +227,9 @@ class _Blob:
     solidity: float
     elongation: float  # major / minor axis from second moments
     ring: float
-    touches_border: bool
+    touches_border: bool  # cut by the border and not measurable as a cut disc
+    at_border: bool = False  # cut by the border, measured from its visible arc
+    visible: float = 1.0  # share of the ball inside the image
 
 
 class LettuceDetector:
@@ -225,7 +248,7 @@ class LettuceDetector:
         self._warner = _RateLimitedWarner(self.params.warn_interval_s, clock)
         w, h = self.camera.size
         centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
-        gsd = float(self.camera.metres_per_pixel(centre, self.params.plane_height_m)[0])
+        gsd = float(self.camera.metres_per_pixel(centre, self.params.head_height_m)[0])
         if not math.isfinite(gsd) or gsd <= 0.0:
             raise ParamError("camera: the image centre does not look at the ground plane")
         self._gsd_centre = gsd
@@ -330,18 +353,24 @@ class LettuceDetector:
         t = lap("split", t)
 
         heads: list[tuple[float, float, float, float]] = []  # u, v (work px), radius px, conf
+        cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
         for b, f in zip(blobs, local, strict=True):
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
+            if b.at_border:
+                conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
             if conf >= p.min_confidence:
                 heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
+                cut.append((b.at_border, b.visible))
+                if b.at_border:
+                    counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
         if p.rosette_fallback:
             heads += self._rosettes(veg, heads, gsd, counts)
         t = lap("measure", t)
 
-        out = self._project(heads, sx, sy)
+        out = self._project(heads, sx, sy, cut)
         counts["heads"] = len(out)
         lap("project", t)
         times["total"] = 1e3 * (time.perf_counter() - t0)
@@ -355,7 +384,7 @@ class LettuceDetector:
             return np.zeros(0)
         c = np.array(centres, dtype=float)
         uv = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
-        g = self.camera.metres_per_pixel(uv, self.params.plane_height_m) * math.sqrt(sx * sy)
+        g = self.camera.metres_per_pixel(uv, self.params.head_height_m) * math.sqrt(sx * sy)
         return np.where(np.isfinite(g) & (g > 0), g, self._gsd_centre * sx)
 
     def _vegetation(self, small: np.ndarray) -> np.ndarray:
@@ -374,17 +403,20 @@ class LettuceDetector:
         p = self.params
         b, g, r = split_float(small)
         pale = cv2.divide(r, g + np.float32(8.0))
-        colour_ok = ((pale > np.float32(p.pale_ratio_min))
-                     & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-        score = ball_score(small, pale)
-        thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
-                                (veg > 0) & colour_ok)
         # plants with the holes their wrapper leaves enclose (balls that are too pale or
         # saturated to pass as vegetation), gaps up to ~1.6 r_min closed first
         side = 2 * max(1, round(0.8 * r_min_px)) + 1
         closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_RECT, (side, side)))
         inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
+        # ball colour: between dark leaf and soil in r/g, greener than blue; or, enclosed by
+        # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
+        colour_ok = (((pale > np.float32(p.pale_ratio_min))
+                      & (pale < np.float32(p.pale_ratio_max)) & (g > b))
+                     | (inside & neutral_bright(small, 4.0 * r_min_px)))
+        score = ball_score(small, pale)
+        thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
+                                (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
         mask = np.where(core, np.uint8(255), np.uint8(0))
         k = max(1, round(0.5 * r_min_px))
@@ -519,7 +551,7 @@ class LettuceDetector:
         m = cv2.moments(part, binaryImage=True)
         if m["m00"] <= 0:
             return None
-        area = m["m00"]
+        area = pixels = m["m00"]
         cu, cv_ = m["m10"] / area, m["m01"] / area
         common = math.sqrt(max(0.0, (m["mu20"] - m["mu02"]) ** 2 + 4.0 * m["mu11"] ** 2))
         lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
@@ -546,6 +578,14 @@ class LettuceDetector:
         margin = self.params.border_margin_px
         border = (bx + x0 <= margin or by + y0 <= margin or bx + x0 + bw >= w - margin
                   or by + y0 + bh >= h - margin)
+        if border and self.params.border_min_visible < 1.0:
+            img_fit = None if fit is None else (fit[0] + x0, fit[1] + y0, fit[2])
+            c = measure_cut(cnt + np.array([x0, y0], np.int32), pixels, w, h, margin, img_fit,
+                            self.params.border_min_visible)
+            if c is not None:  # shape checks on the arc: roundness, fill; no elongation
+                ring = self._ring_fraction(veg, c.u, c.v, c.r)
+                return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, c.fill, 1.0, ring,
+                             False, True, c.visible_fraction)
         return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
 
     @staticmethod
@@ -608,7 +648,10 @@ class LettuceDetector:
                 continue
             for part, fit in self._split(comp, 0.6 * r_min, counts):
                 blob = self._measure(part, veg, x, y, fit)
-                if blob is None or blob.touches_border:
+                if blob is None or blob.touches_border or blob.at_border:
+                    continue
+                if blob.ring > 0.5:  # not outlined by soil: a leaf cluster in a canopy
+                    counts["rosette_not_isolated"] = counts.get("rosette_not_isolated", 0) + 1
                     continue
                 r = math.sqrt(blob.area / math.pi)
                 if not 0.8 * r_min <= r <= 1.2 * r_max or blob.solidity < 0.7:
@@ -621,21 +664,26 @@ class LettuceDetector:
         return out
 
     def _project(self, heads: list[tuple[float, float, float, float]], sx: float,
-                 sy: float) -> list[Head]:
+                 sy: float, cut: list[tuple[bool, float]] | None = None) -> list[Head]:
+        """Work-scale (u, v, radius px, confidence) -> Heads: pixel centre in the input image,
+        ground point below the head (the ray meets z = head_height_m), radius in metres on
+        that plane. ``cut`` gives (at_border, visible fraction) of the first heads."""
         if not heads:
             return []
+        cut = cut or []
         arr = np.array(heads, dtype=float)
         uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
-        z = self.params.plane_height_m
+        z = self.params.head_height_m
         ground = self.camera.pixel_to_ground(uv, z)
         gsd = self.camera.metres_per_pixel(uv, z)
         out = []
         for k in range(len(arr)):
             if not np.all(np.isfinite(ground[k])):
                 continue
+            at_border, visible = cut[k] if k < len(cut) else (False, 1.0)
             out.append(Head(float(uv[k, 0]), float(uv[k, 1]), float(ground[k, 0]),
                             float(ground[k, 1]), float(arr[k, 2] * math.sqrt(sx * sy) * gsd[k]),
-                            float(arr[k, 3])))
+                            float(arr[k, 3]), bool(at_border), float(visible)))
         return out
 
 
@@ -643,9 +691,23 @@ CONFIG_GROUPS: dict[str, type] = {**CAMERA_GROUPS, "detector": DetectorParams}
 """Every parameter group of ``config/camera.yaml`` (prefix -> dataclass)."""
 
 
+RENAMED = {"detector.plane_height_m": "detector.head_height_m"}
+"""Parameters that were renamed (old key -> new key): an old key is refused with the new name,
+since a silently ignored height would move every head."""
+
+
+def _refuse_renamed(flat: Mapping[str, Any], source: str) -> None:
+    for old, new in RENAMED.items():
+        if old in flat:
+            where = f"{source}: " if source else ""
+            raise ParamError(f"{where}{old} was renamed to {new} (height of the heads above "
+                             f"the ground, m, in [0, 0.5]); rename the key")
+
+
 def detector_params_from_flat(flat: Mapping[str, Any], source: str = "") -> DetectorParams:
     """DetectorParams from flat dotted names (``detector.work_width_px`` ...); ParamError names
-    the key and range of an invalid value."""
+    the key and range of an invalid value, and the new name of a renamed key."""
+    _refuse_renamed(flat, source)
     return build(DetectorParams, flat, "detector", source)
 
 
@@ -655,6 +717,7 @@ def load_camera_config(path: str | Path | None = None,
     model and detector parameters. Unknown keys and out-of-range values raise ParamError."""
     path = Path(path) if path is not None else config_dir() / "camera.yaml"
     flat = load_params_file(path, node_name)
+    _refuse_renamed(flat, str(path))
     check_known(flat, CONFIG_GROUPS, str(path))
     camera = camera_model_from_flat(flat, str(path), path.parent)
     return camera, detector_params_from_flat(flat, str(path))

@@ -1,0 +1,123 @@
+"""Heads cut by the image border: the circle of the visible outline arc, how much is visible.
+
+A ball cut by the border shows a round arc and a straight segment along the border. The
+segment is where the image ends, not where the ball does, so the circle is fitted to the arc
+only; its centre and radius are then the ball's, and the share of that disc inside the image
+tells how much of the head is seen. A head is reported when at least half of it is visible
+(``min_visible``): with a straight border, that also puts the fitted centre inside the frame
+(the rule at a corner is checked explicitly), so no head is ever placed outside the image.
+
+All coordinates here are pixels of the image the mask belongs to (the detector's work scale).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_g = (np.arange(21) - 10.0) / 10.0
+_DISC = np.stack(np.meshgrid(_g, _g), axis=-1).reshape(-1, 2)
+_DISC = _DISC[np.hypot(_DISC[:, 0], _DISC[:, 1]) <= 1.0]
+"""Sample points of the unit disc (317), for the visible share of a circle."""
+del _g
+
+
+@dataclass(frozen=True)
+class CutCircle:
+    """The circle of a border-cut blob: centre (u, v) and radius r (px), the share of its disc
+    inside the image, ``roundness`` (1 - 2 rms / r of the arc's radial residuals: 1 for a
+    perfect arc, comparable to a hull circularity) and ``fill`` (blob area / visible disc
+    area, comparable to a solidity)."""
+
+    u: float
+    v: float
+    r: float
+    visible_fraction: float
+    roundness: float
+    fill: float
+
+
+def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
+               ) -> tuple[float, float, float, float] | None:
+    """Least-squares (Kasa) circle through points with one outlier-trimming pass:
+    (u, v, radius, rms radial residual of the kept points), px; None if ill-posed."""
+    if len(xs) < min_points:
+        return None
+    x, y = xs.astype(float), ys.astype(float)
+    keep = np.ones(len(x), bool)
+    cu = cv_ = r = 0.0
+    res = np.zeros(len(x))
+    for _ in range(2):
+        a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
+        sol, *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
+        cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
+        r2 = sol[2] + cu * cu + cv_ * cv_
+        if r2 <= 0:
+            return None
+        r = math.sqrt(r2)
+        res = np.abs(np.hypot(x - cu, y - cv_) - r)
+        keep = res <= max(1.0, 2.5 * float(np.median(res)))
+        if keep.sum() < min_points:
+            return None
+    return cu, cv_, r, float(np.sqrt(np.mean(res[keep] ** 2)))
+
+
+def visible_fraction(u: float, v: float, r: float, width: int, height: int) -> float:
+    """Share of the disc (u, v, r) inside the image [-0.5, width - 0.5] x [-0.5, height - 0.5]."""
+    pts = _DISC * r + (u, v)
+    inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= width - 0.5)
+              & (pts[:, 1] >= -0.5) & (pts[:, 1] <= height - 0.5))
+    return float(inside.mean())
+
+
+def arc_points(contour: np.ndarray, width: int, height: int, margin_px: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The outline points (image px) of a contour (n, 1, 2) that are not on the image border
+    (farther than ``margin_px`` + 1 from every edge): the visible arc."""
+    pts = contour.reshape(-1, 2)
+    m = margin_px + 1
+    keep = ((pts[:, 0] > m) & (pts[:, 0] < width - 1 - m) & (pts[:, 1] > m)
+            & (pts[:, 1] < height - 1 - m))
+    return pts[keep, 0], pts[keep, 1]
+
+
+def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, margin_px: int,
+                fit: tuple[float, float, float] | None = None,
+                min_visible: float = 0.5) -> CutCircle | None:
+    """The circle of a blob cut by the image border, or None when it is not a cut disc with at
+    least ``min_visible`` of it inside the image.
+
+    ``contour``: the blob's outer contour in image px (cv2 layout, every point); ``area_px``:
+    its pixel area; ``fit``: an already fitted (u, v, r) from the outline of a split part (the
+    cut between touching balls is not outline), used instead of fitting the arc. The arc must
+    cover at least 40 % of the circle's angles (a short arc fixes no circle).
+    """
+    xs, ys = arc_points(contour, width, height, margin_px)
+    if fit is None:
+        got = fit_circle(xs, ys)
+        if got is None:
+            return None
+        u, v, r, rms = got
+    else:
+        u, v, r = fit
+        if len(xs) < 12:
+            return None
+        rms = float(np.sqrt(np.mean((np.hypot(xs - u, ys - v) - r) ** 2)))
+    if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5) or r <= 1.0:
+        return None
+    vis = visible_fraction(u, v, r, width, height)
+    if vis < min_visible:
+        return None
+    angles = np.arctan2(ys - v, xs - u)
+    bins = np.unique(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36)
+    if len(bins) < 0.4 * 36:
+        return None
+    fill = min(1.0, area_px / max(1e-9, vis * math.pi * r * r))
+    roundness = max(0.0, 1.0 - 2.0 * rms / r)
+    cv2_area = float(cv2.contourArea(contour))  # sanity: a contour enclosing no area
+    if cv2_area <= 0.0:
+        return None
+    return CutCircle(float(u), float(v), float(r), vis, roundness, fill)

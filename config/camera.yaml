@@ -48,6 +48,7 @@ camera_node:
       rosette_fallback: true
       min_confidence: 0.3
       head_height_m: 0.0   # m above the ground (growth stage); see the README's Limits
+      normalise_illumination: true
       black_level: 6.0
       saturated_fraction: 0.5
       warn_interval_s: 5.0

@@ -121,3 +121,21 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     if cv2_area <= 0.0:
         return None
     return CutCircle(float(u), float(v), float(r), vis, roundness, fill)
+
+
+def fill_border_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
+    """``mask`` (uint8 0/255) with every background region of at most ``max_area_px`` pixels
+    filled, also those that reach the image border.
+
+    ``segmentation.fill_holes`` fills only regions enclosed on all sides; a pale ball whose
+    wrapper leaves are cut by the border is enclosed by leaves and by the end of the image,
+    which is not soil, so a ball-sized region is taken as a hole there too.
+    """
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.bitwise_not(mask),
+                                                           connectivity=4)
+    small = stats[:, cv2.CC_STAT_AREA] <= max_area_px
+    small[0] = False  # label 0: the mask's own pixels
+    if n <= 1 or not small.any():
+        return mask
+    fill = small.astype(np.uint8)[labels] * np.uint8(255)
+    return cv2.bitwise_or(mask, fill)

@@ -40,9 +40,9 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
-from .border import measure_cut
+from .border import fill_border_holes, measure_cut
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
-from .illumination import neutral_bright
+from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
 from .segmentation import (
     disk,
     excess_green,
@@ -127,6 +127,11 @@ class DetectorParams:
                                  "(about 0.05 young, 0.10-0.20 at harvest); head centres "
                                  "are projected onto this plane and sizes measured on it",
                                  0.0, 0.5)
+    normalise_illumination: bool = param(True, "divide the frame by its local illumination "
+                                         "(median of the brightest channel over ~6 smallest "
+                                         "ball radii) before the colour and texture cues, so "
+                                         "exposure, vignetting and shadows do not move the "
+                                         "thresholds")
     black_level: float = param(6.0, "mean intensity below which a frame is black, 0..255",
                                0.0, 255.0)
     saturated_fraction: float = param(0.5, "fraction of saturated pixels (all channels >= 250) "
@@ -338,15 +343,20 @@ class LettuceDetector:
             return self._refuse(reason, detail, t0)
         t = lap("exposure", t)
 
+        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
+        ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
+        ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
+        if p.normalise_illumination:
+            small = normalise_illumination(small, 6.0 * ball_r_min)
+            t = lap("illumination", t)
+
         veg = self._vegetation(small)
         cover = float(np.count_nonzero(veg)) / veg.size
         counts["vegetation_px"] = int(np.count_nonzero(veg))
         t = lap("vegetation", t)
 
-        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
-        ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
-        ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
-        balls = self._ball_mask(small, veg, ball_r_min)
+        around = REFERENCE_LEVEL if p.normalise_illumination else None
+        balls = self._ball_mask(small, veg, ball_r_min, around)
         t = lap("ball_mask", t)
 
         blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
@@ -395,7 +405,8 @@ class LettuceDetector:
         mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
         return open_close(mask, 1, 1)
 
-    def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float) -> np.ndarray:
+    def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
+                   around: float | None = None) -> np.ndarray:
         """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
         between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
         core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
@@ -408,12 +419,14 @@ class LettuceDetector:
         side = 2 * max(1, round(0.8 * r_min_px)) + 1
         closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_RECT, (side, side)))
+        # (a ball-sized hole cut by the image border counts: the border is not soil)
+        closed = fill_border_holes(closed, math.pi * (4.0 * r_min_px) ** 2)
         inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
         # ball colour: between dark leaf and soil in r/g, greener than blue; or, enclosed by
         # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
         colour_ok = (((pale > np.float32(p.pale_ratio_min))
                       & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-                     | (inside & neutral_bright(small, 4.0 * r_min_px)))
+                     | (inside & neutral_bright(small, 4.0 * r_min_px, around)))
         score = ball_score(small, pale)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)

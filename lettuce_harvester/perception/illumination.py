@@ -17,16 +17,60 @@ straw, stones and every leaf have more (>= 0.2 in daylight); a blanched, whitish
 one clipped to white by over-exposure has less."""
 
 
-def neutral_bright(small: np.ndarray, scale_px: float) -> np.ndarray:
+def neutral_bright(small: np.ndarray, scale_px: float,
+                   around: float | None = None) -> np.ndarray:
     """Pixels (bool, work scale) that are neutral (chroma below NEUTRAL_SATURATION) and
-    brighter than the mean brightness around them (box of side ``scale_px``, px): a whitish
-    or clipped head ball is the brightest thing in its neighbourhood and has no hue, so the
-    test holds at any exposure and in shade (both scale the pixel and its surroundings)."""
+    brighter than the mean brightness around them (box of side ``scale_px``, px; or the
+    level ``around`` 0..255 when the image is already normalised to it): a whitish or clipped
+    head ball is the brightest thing in its neighbourhood and has no hue, so the test holds
+    at any exposure and in shade (both scale the pixel and its surroundings)."""
     b, g, r = cv2.split(small)
     hi = cv2.max(cv2.max(b, g), r)
     lo = cv2.min(cv2.min(b, g), r)
     hi_f = hi.astype(np.float32)
     chroma = cv2.divide(hi_f - lo.astype(np.float32), hi_f + np.float32(8.0))
-    k = max(3, round(scale_px) | 1)
-    around = cv2.blur(hi_f, (k, k))
-    return (chroma < np.float32(NEUTRAL_SATURATION)) & (hi_f > around)
+    if around is None:
+        k = max(3, round(scale_px) | 1)
+        level: np.ndarray | np.float32 = cv2.blur(hi_f, (k, k))
+    else:
+        level = np.float32(around)
+    return (chroma < np.float32(NEUTRAL_SATURATION)) & (hi_f > level)
+
+
+REFERENCE_LEVEL = 96.0
+"""Local brightness (0..255) that ``normalise_illumination`` maps every neighbourhood to: the
+level of a well-exposed frame of plants and soil, at which the detector's noise offsets
+(``+8`` in r / (g + 8), in the saturation and the local contrast) are meant."""
+
+
+def illumination_level(small: np.ndarray, window_px: float) -> np.ndarray:
+    """Local illumination estimate at 1/4 scale ((h // 4, w // 4) uint8, 0..255): the median,
+    over a window of about ``window_px`` work pixels, of the brightest channel of the image
+    averaged over 4 x 4 blocks.
+
+    The median (not a mean) keeps the straight edge of a hard cast shadow where it is, so the
+    two sides are normalised each by its own light; the window spans several head balls, so
+    a pale ball does not set its own level. Reflectance differences larger than the window
+    (soil beside a canopy) remain partly in the estimate.
+    """
+    h, w = small.shape[:2]
+    tw, th = max(8, w // 4), max(8, h // 4)
+    tiny = cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA)
+    hi = np.ascontiguousarray(tiny.max(axis=2))
+    k = max(3, round(window_px / 4.0) | 1)
+    k = min(k, max(3, (min(tw, th) - 2) | 1))
+    return cv2.medianBlur(hi, k)
+
+
+def normalise_illumination(small: np.ndarray, window_px: float,
+                           gain_limits: tuple[float, float] = (0.5, 4.0)) -> np.ndarray:
+    """The BGR uint8 image divided by its local illumination (``illumination_level``) and
+    scaled to REFERENCE_LEVEL: exposure, vignetting and shadows become (nearly) uniform, so
+    thresholds and offsets apply as in a well-exposed frame. The gain is limited to
+    ``gain_limits`` (a black or clipped region stays what it is); values saturate at 255."""
+    h, w = small.shape[:2]
+    level = illumination_level(small, window_px).astype(np.float32)
+    gain = np.float32(REFERENCE_LEVEL) / np.maximum(level, np.float32(1.0))
+    gain = np.clip(gain, np.float32(gain_limits[0]), np.float32(gain_limits[1]))
+    gain = cv2.resize(gain, (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.multiply(small, cv2.merge((gain, gain, gain)), dtype=cv2.CV_8U)

@@ -30,6 +30,7 @@ camera_node:
       work_width_px: 320
       vegetation_threshold_min: 0.05
       vegetation_threshold_max: 0.14
+      anthocyanin_threshold: 0.04
       ball_score_min: 0.9
       ball_score_max: 1.1
       ball_score_hysteresis: 0.3
@@ -46,6 +47,7 @@ camera_node:
       border_margin_px: 2
       border_min_visible: 0.5
       rosette_fallback: true
+      rosette_max_cover: 0.3
       min_confidence: 0.3
       head_height_m: 0.0   # m above the ground (growth stage); see the README's Limits
       normalise_illumination: true

@@ -47,6 +47,7 @@ from .segmentation import (
     disk,
     excess_green,
     fill_holes,
+    green_minimum,
     local_contrast,
     open_close,
     split_float,
@@ -89,6 +90,10 @@ class DetectorParams:
                                             -0.5, 1.0)
     vegetation_threshold_max: float = param(0.14, "upper clamp of the Otsu threshold on "
                                             "normalized ExG, unitless", -0.5, 1.0)
+    anthocyanin_threshold: float = param(0.04, "(min(r, b) - g) / (r + g + b) above which a "
+                                         "pixel is red or purple leaf (anthocyanin absorbs "
+                                         "green; soil, straw and stones have b < g); 1 = off",
+                                         0.0, 1.0)
     ball_score_min: float = param(0.90, "lower clamp of the Otsu threshold on the ball score "
                                   "(see BALL_SCORE_WEIGHTS), unitless", -5.0, 5.0)
     ball_score_max: float = param(1.10, "upper clamp of the ball-score threshold", -5.0, 5.0)
@@ -121,6 +126,10 @@ class DetectorParams:
                                       "the image; 1 = never", 0.5, 1.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
+    rosette_max_cover: float = param(0.3, "the rosette fallback runs only on open soil: in "
+                                     "frames whose vegetation cover exceeds this the crop is "
+                                     "heading (heads show balls) and a ball-less round blob is "
+                                     "a cluster of leaves", 0.0, 1.0)
     min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
     head_height_m: float = param(0.0, "height above the ground of the heads as the camera sees "
                                  "them (the ball's outline), m, set by the growth stage "
@@ -376,7 +385,7 @@ class LettuceDetector:
                 if b.at_border:
                     counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
-        if p.rosette_fallback:
+        if p.rosette_fallback and cover <= p.rosette_max_cover:
             heads += self._rosettes(veg, heads, gsd, counts)
         t = lap("measure", t)
 
@@ -403,6 +412,9 @@ class LettuceDetector:
         thr = threshold_clamped(exg, -0.5, 1.0, p.vegetation_threshold_min,
                                 p.vegetation_threshold_max)
         mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
+        if p.anthocyanin_threshold < 1.0:  # red and purple leaves are plants too
+            red = green_minimum(small) > np.float32(p.anthocyanin_threshold)
+            mask[red] = 255
         return open_close(mask, 1, 1)
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,

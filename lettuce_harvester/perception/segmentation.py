@@ -117,3 +117,19 @@ def local_contrast(gray: np.ndarray, radius_px: int) -> np.ndarray:
     mean_sq = cv2.blur(gray * gray, k)
     var = np.maximum(mean_sq - mean * mean, 0.0)
     return np.sqrt(var) / (mean + np.float32(8.0))
+
+
+def green_minimum(image_bgr: np.ndarray, dark_offset: float = 24.0) -> np.ndarray:
+    """Red/purple leaf index per pixel, float32 in [0, 1): (min(r, b) - g) / (r + g + b +
+    ``dark_offset``), 0 where green is not the smallest channel.
+
+    Anthocyanin (red lettuce varieties) absorbs green, so such leaves reflect red and blue
+    more than green; soil, straw and stones reflect more with longer wavelength (b < g < r),
+    and green leaves reflect green most: for both this index is 0. Like normalized ExG it is
+    a ratio, independent of exposure.
+    """
+    b, g, r = cv2.split(image_bgr)
+    excess = cv2.subtract(cv2.min(r, b), g).astype(np.float32)  # saturates at 0
+    total = cv2.transform(image_bgr.astype(np.float32),
+                          np.array([[1.0, 1.0, 1.0, dark_offset]], np.float32))
+    return cv2.divide(excess, total)

@@ -43,11 +43,12 @@ from ..params import ParamError, build, check_known, config_dir, load_params_fil
 from .border import fill_border_holes, measure_cut
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
 from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
+from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
 from .segmentation import (
     disk,
     excess_green,
     fill_holes,
-    green_minimum,
+    green_minimum_mask,
     local_contrast,
     open_close,
     split_float,
@@ -266,6 +267,18 @@ class LettuceDetector:
         if not math.isfinite(gsd) or gsd <= 0.0:
             raise ParamError("camera: the image centre does not look at the ground plane")
         self._gsd_centre = gsd
+        # an oblique camera: balls are smaller far away (morphology is sized for the farthest
+        # pixel, sizes are checked at each blob's own scale) and foreshortened (shapes are
+        # judged on the ground, see oblique.py)
+        uu, vv = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
+        grid = self.camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())),
+                                            self.params.head_height_m)
+        grid = grid[np.isfinite(grid) & (grid > 0)]
+        self._gsd_far = float(min(np.max(grid), 3.0 * gsd)) if len(grid) else gsd
+        jac = ground_jacobian(self.camera, centre[0, 0], centre[0, 1],
+                              self.params.head_height_m)
+        self._oblique = self._gsd_far > 1.01 * gsd or anisotropy(jac) > 1.01
+        self._scale = (1.0, 1.0)  # input px per work px of the frame being processed
 
     @property
     def bad_input_counts(self) -> dict[str, int]:
@@ -352,7 +365,8 @@ class LettuceDetector:
             return self._refuse(reason, detail, t0)
         t = lap("exposure", t)
 
-        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
+        self._scale = (sx, sy)
+        gsd = self._gsd_far * sx  # metres per work-scale pixel (farthest, = centre if nadir)
         ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
         ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
         if p.normalise_illumination:
@@ -386,7 +400,7 @@ class LettuceDetector:
                     counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
-            heads += self._rosettes(veg, heads, gsd, counts)
+            heads += self._rosettes(veg, heads, self._gsd_centre * sx, counts)
         t = lap("measure", t)
 
         out = self._project(heads, sx, sy, cut)
@@ -413,8 +427,7 @@ class LettuceDetector:
                                 p.vegetation_threshold_max)
         mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
         if p.anthocyanin_threshold < 1.0:  # red and purple leaves are plants too
-            red = green_minimum(small) > np.float32(p.anthocyanin_threshold)
-            mask[red] = 255
+            mask[green_minimum_mask(small, p.anthocyanin_threshold)] = 255
         return open_close(mask, 1, 1)
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
@@ -593,6 +606,12 @@ class LettuceDetector:
         circ = (min(1.0, 4.0 * math.pi * hull_area_true / hull_perim_true ** 2)
                 if hull_perim > 0 else 0.0)
         solidity = min(1.0, area / hull_area_true) if hull_area > 0 else 0.0
+        if self._oblique:  # roundness on the ground (solidity is kept by a linear map)
+            a = self._shape_map(cu + x0, cv_ + y0)
+            if a is not None:
+                elongation = ground_elongation(m["mu20"], m["mu11"], m["mu02"], a)
+                perim = ground_perimeter(hull, a) + math.pi
+                circ = min(1.0, 4.0 * math.pi * hull_area_true / perim ** 2)
         if fit is not None and 0.75 <= fit[2] / math.sqrt(area / math.pi) <= 1.5:
             cu, cv_ = fit[0], fit[1]
             area = math.pi * fit[2] * fit[2]
@@ -612,6 +631,13 @@ class LettuceDetector:
                 return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, c.fill, 1.0, ring,
                              False, True, c.visible_fraction)
         return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
+
+    def _shape_map(self, u: float, v: float) -> np.ndarray | None:
+        """Unit-determinant pixel -> ground shape map at work-scale pixel (u, v)."""
+        sx, sy = self._scale
+        jac = ground_jacobian(self.camera, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5,
+                              self.params.head_height_m)
+        return shape_map(jac @ np.diag([sx, sy]))
 
     @staticmethod
     def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:

@@ -27,14 +27,14 @@ def neutral_bright(small: np.ndarray, scale_px: float,
     b, g, r = cv2.split(small)
     hi = cv2.max(cv2.max(b, g), r)
     lo = cv2.min(cv2.min(b, g), r)
-    hi_f = hi.astype(np.float32)
-    chroma = cv2.divide(hi_f - lo.astype(np.float32), hi_f + np.float32(8.0))
+    # chroma < NEUTRAL_SATURATION, i.e. (hi - lo) < s (hi + 8), in int16 without a division
+    s = NEUTRAL_SATURATION
+    neutral = cv2.addWeighted(cv2.subtract(hi, lo), 1.0, hi, -s, -8.0 * s,
+                              dtype=cv2.CV_16S) < 0
     if around is None:
         k = max(3, round(scale_px) | 1)
-        level: np.ndarray | np.float32 = cv2.blur(hi_f, (k, k))
-    else:
-        level = np.float32(around)
-    return (chroma < np.float32(NEUTRAL_SATURATION)) & (hi_f > level)
+        return neutral & (hi > cv2.blur(hi, (k, k)))
+    return neutral & (hi > np.uint8(min(255.0, around)))
 
 
 REFERENCE_LEVEL = 96.0
@@ -44,20 +44,21 @@ level of a well-exposed frame of plants and soil, at which the detector's noise 
 
 
 def illumination_level(small: np.ndarray, window_px: float) -> np.ndarray:
-    """Local illumination estimate at 1/4 scale ((h // 4, w // 4) uint8, 0..255): the median,
+    """Local illumination estimate at 1/8 scale ((h // 8, w // 8) uint8, 0..255): the median,
     over a window of about ``window_px`` work pixels, of the brightest channel of the image
-    averaged over 4 x 4 blocks.
+    averaged over 8 x 8 blocks.
 
-    The median (not a mean) keeps the straight edge of a hard cast shadow where it is, so the
-    two sides are normalised each by its own light; the window spans several head balls, so
-    a pale ball does not set its own level. Reflectance differences larger than the window
-    (soil beside a canopy) remain partly in the estimate.
+    The median (not a mean) keeps the straight edge of a hard cast shadow where it is (to
+    within a block), so the two sides are normalised each by its own light; the window spans
+    several head balls, so a pale ball does not set its own level. Reflectance differences
+    larger than the window (soil beside a canopy) remain partly in the estimate.
     """
     h, w = small.shape[:2]
-    tw, th = max(8, w // 4), max(8, h // 4)
+    tw, th = max(8, w // 8), max(8, h // 8)
     tiny = cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA)
-    hi = np.ascontiguousarray(tiny.max(axis=2))
-    k = max(3, round(window_px / 4.0) | 1)
+    b, g, r = cv2.split(tiny)
+    hi = cv2.max(cv2.max(b, g), r)
+    k = max(3, round(window_px / 8.0) | 1)
     k = min(k, max(3, (min(tw, th) - 2) | 1))
     return cv2.medianBlur(hi, k)
 
@@ -72,5 +73,6 @@ def normalise_illumination(small: np.ndarray, window_px: float,
     level = illumination_level(small, window_px).astype(np.float32)
     gain = np.float32(REFERENCE_LEVEL) / np.maximum(level, np.float32(1.0))
     gain = np.clip(gain, np.float32(gain_limits[0]), np.float32(gain_limits[1]))
-    gain = cv2.resize(gain, (w, h), interpolation=cv2.INTER_LINEAR)
-    return cv2.multiply(small, cv2.merge((gain, gain, gain)), dtype=cv2.CV_8U)
+    gain3 = cv2.resize(cv2.cvtColor(gain, cv2.COLOR_GRAY2BGR), (w, h),
+                       interpolation=cv2.INTER_LINEAR)
+    return cv2.multiply(small, gain3, dtype=cv2.CV_8U)

@@ -119,17 +119,24 @@ def local_contrast(gray: np.ndarray, radius_px: int) -> np.ndarray:
     return np.sqrt(var) / (mean + np.float32(8.0))
 
 
-def green_minimum(image_bgr: np.ndarray, dark_offset: float = 24.0) -> np.ndarray:
-    """Red/purple leaf index per pixel, float32 in [0, 1): (min(r, b) - g) / (r + g + b +
-    ``dark_offset``), 0 where green is not the smallest channel.
+def green_minimum_mask(image_bgr: np.ndarray, threshold: float,
+                       dark_offset: float = 24.0) -> np.ndarray:
+    """Red/purple leaf pixels (bool): (min(r, b) - g) / (r + g + b + ``dark_offset``) above
+    ``threshold`` (unitless), so green is the smallest channel by a margin.
 
     Anthocyanin (red lettuce varieties) absorbs green, so such leaves reflect red and blue
     more than green; soil, straw and stones reflect more with longer wavelength (b < g < r),
-    and green leaves reflect green most: for both this index is 0. Like normalized ExG it is
-    a ratio, independent of exposure.
+    and green leaves reflect green most: for both the index is <= 0. Like normalized ExG it
+    is a ratio, independent of exposure. Only the few pixels where green is the smallest
+    channel at all are evaluated in float.
     """
     b, g, r = cv2.split(image_bgr)
-    excess = cv2.subtract(cv2.min(r, b), g).astype(np.float32)  # saturates at 0
-    total = cv2.transform(image_bgr.astype(np.float32),
-                          np.array([[1.0, 1.0, 1.0, dark_offset]], np.float32))
-    return cv2.divide(excess, total)
+    excess = cv2.subtract(cv2.min(r, b), g)  # uint8, saturates at 0
+    out = np.zeros(excess.shape, bool)
+    # necessary: excess > threshold * dark_offset (the smallest possible denominator)
+    cand = np.flatnonzero(excess.reshape(-1) > threshold * dark_offset)
+    if len(cand):
+        px = image_bgr.reshape(-1, 3)[cand].astype(np.float32)
+        total = px.sum(axis=1) + np.float32(dark_offset)
+        out.reshape(-1)[cand] = excess.reshape(-1)[cand] > np.float32(threshold) * total
+    return out

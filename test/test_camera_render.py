@@ -126,3 +126,82 @@ def test_tilted_camera_renders_and_detects() -> None:
     assert inside
     for g in inside:
         assert np.min(np.hypot(*(obs.points - g).T)) < 0.010
+
+
+def test_hard_cast_shadows_fall_away_from_the_sun() -> None:
+    """A low sun darkens the soil on the side of a plant away from the sun (and nothing
+    towards it), and a machine shadow darkens one side of a straight edge; deterministic."""
+    fld = Field(lettuce=np.array([[0.0, 1.14], [0.0, 2.6]]))
+    r = SceneRenderer(fld, seed=3, style="young", weeds_per_m2=0.0)
+    pose = Pose(0.0, 0.0, 0.0)
+    plain = r.render(pose, RenderConditions(noise_sigma=0)).image.astype(float)
+    cond = RenderConditions(noise_sigma=0, cast_shadow=0.3, sun_azimuth_rad=0.0,
+                            sun_elevation_deg=25.0)  # shadows towards +u, 0.17 m long
+    lit = r.render(pose, cond).image.astype(float)
+    assert np.array_equal(lit, r.render(pose, cond).image.astype(float))
+    ratio = lit.sum(axis=2) / np.maximum(plain.sum(axis=2), 1.0)
+    u, v = (round(c) for c in r.render(pose).truth.heads_px[0])
+    edge = round(1.1 * r.head_radius[0] / 0.00159)  # px beyond the leaf tips
+    away = ratio[v - 5:v + 5, u + edge + 5:u + edge + 40]
+    towards = ratio[v - 5:v + 5, u - edge - 40:u - edge - 5]
+    assert np.median(away) < 0.45 and np.median(towards) > 0.95
+    band = r.render(pose, RenderConditions(noise_sigma=0, machine_shadow=0.4,
+                                           shadow_seed=3)).image.astype(float)
+    dark = band.sum(axis=2) / np.maximum(plain.sum(axis=2), 1.0) < 0.6
+    assert 0.1 < dark.mean() < 0.9
+
+
+def test_raised_heads_are_seen_with_parallax() -> None:
+    """With head_height_m = 0.15 the heads are drawn in the plane z = 0.15 m: their truth
+    pixels are ground_to_pixel at that height (displaced outwards from the nadir by h / (H -
+    h) of their offset) and show the pale ball; the ground point stays the plant's."""
+    r = SceneRenderer(FIELD, seed=5, head_height_m=0.15)
+    frame = r.render(Pose(0.05, 0.3, 0.0), RenderConditions(noise_sigma=0))
+    t = frame.truth
+    cam = CameraModel()
+    assert np.allclose(cam.ground_to_pixel(t.heads_vehicle, 0.15), t.heads_px)
+    flat = cam.ground_to_pixel(t.heads_vehicle)
+    nadir = cam.ground_to_pixel(cam.position[None, :2])[0]
+    expect = nadir + (flat - nadir) * 1.0 / (1.0 - 0.15)
+    assert np.allclose(t.heads_px, expect, atol=1e-6)
+    img = frame.image.astype(float)
+    for u, v in t.heads_px:
+        iu, iv = round(u), round(v)
+        if 3 <= iu < 637 and 3 <= iv < 477:
+            patch = img[iv - 2:iv + 3, iu - 2:iu + 3].reshape(-1, 3).mean(axis=0)
+            assert patch[2] / patch[1] > 0.7, (u, v, patch)
+
+
+def test_visible_fraction_of_heads_cut_by_the_border(renderer: SceneRenderer) -> None:
+    """truth.visible_fraction is 1 for balls inside the image and about 0.5 for a ball whose
+    centre lies on the border."""
+    t = renderer.render(Pose(0.0, 0.3, 0.0)).truth
+    assert np.all((t.visible_fraction >= 0) & (t.visible_fraction <= 1))
+    inside = (t.heads_px[:, 0] > 120) & (t.heads_px[:, 0] < 520) & (t.heads_px[:, 1] > 120) \
+        & (t.heads_px[:, 1] < 360)
+    assert np.all(t.visible_fraction[inside] == 1.0)
+    x_edge = float(CameraModel().pixel_to_ground(np.array([[-0.5, 240.0]]))[0, 0])
+    fld = Field(lettuce=np.array([[x_edge, 1.14], [0.0, 2.5]]))
+    cut = SceneRenderer(fld, seed=1, style="young").render(Pose(0.0, 0.0, 0.0)).truth
+    assert cut.visible_fraction[0] == pytest.approx(0.5, abs=0.06)
+
+
+@pytest.mark.parametrize("variety", ["pale", "red"])
+def test_varieties_render(variety: str) -> None:
+    """The pale variety's balls are near-neutral (r ~ g ~ b); the red variety's outer leaves
+    have green as the smallest channel."""
+    fld = Field(lettuce=np.array([[0.0, 1.14], [0.0, 2.5]]))
+    r = SceneRenderer(fld, seed=3, style="young", variety=variety)
+    frame = r.render(Pose(0.0, 0.0, 0.0), RenderConditions(noise_sigma=0))
+    u, v = (round(c) for c in frame.truth.heads_px[0])
+    img = frame.image.astype(float)
+    centre = img[v - 3:v + 4, u - 3:u + 4].reshape(-1, 3).mean(axis=0)
+    if variety == "pale":  # the green variety's ball: chroma ~0.5
+        assert (centre.max() - centre.min()) / centre.max() < 0.3
+    else:
+        rr = r.head_radius[0] / 0.00159  # px
+        yy, xx = np.mgrid[0:480, 0:640]
+        dist = np.hypot(xx - u, yy - v)
+        ring = img[(dist > 0.6 * rr) & (dist < 1.0 * rr)]  # outer leaves (+ inner, soil)
+        red = (ring[:, 1] < ring[:, 0]) & (ring[:, 1] < ring[:, 2])
+        assert red.mean() > 0.15  # the green variety: 0

@@ -138,7 +138,7 @@ class DetectorParams:
                                  "are projected onto this plane and sizes measured on it",
                                  0.0, 0.5)
     normalise_illumination: bool = param(True, "divide the frame by its local illumination "
-                                         "(median of the brightest channel over ~6 smallest "
+                                         "(median of the brightest channel over 4 largest "
                                          "ball radii) before the colour and texture cues, so "
                                          "exposure, vignetting and shadows do not move the "
                                          "thresholds")
@@ -267,17 +267,16 @@ class LettuceDetector:
         if not math.isfinite(gsd) or gsd <= 0.0:
             raise ParamError("camera: the image centre does not look at the ground plane")
         self._gsd_centre = gsd
-        # an oblique camera: balls are smaller far away (morphology is sized for the farthest
-        # pixel, sizes are checked at each blob's own scale) and foreshortened (shapes are
-        # judged on the ground, see oblique.py)
+        # an oblique camera: balls are smaller far away (sizes are checked at each blob's own
+        # scale) and foreshortened (shapes are judged on the ground, see oblique.py)
         uu, vv = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
         grid = self.camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())),
                                             self.params.head_height_m)
         grid = grid[np.isfinite(grid) & (grid > 0)]
-        self._gsd_far = float(min(np.max(grid), 3.0 * gsd)) if len(grid) else gsd
+        gsd_far = float(np.max(grid)) if len(grid) else gsd
         jac = ground_jacobian(self.camera, centre[0, 0], centre[0, 1],
                               self.params.head_height_m)
-        self._oblique = self._gsd_far > 1.01 * gsd or anisotropy(jac) > 1.01
+        self._oblique = gsd_far > 1.01 * gsd or anisotropy(jac) > 1.01
         self._scale = (1.0, 1.0)  # input px per work px of the frame being processed
 
     @property
@@ -366,11 +365,11 @@ class LettuceDetector:
         t = lap("exposure", t)
 
         self._scale = (sx, sy)
-        gsd = self._gsd_far * sx  # metres per work-scale pixel (farthest, = centre if nadir)
+        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
         ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
         ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
         if p.normalise_illumination:
-            small = normalise_illumination(small, 6.0 * ball_r_min)
+            small = normalise_illumination(small, 4.0 * ball_r_max)
             t = lap("illumination", t)
 
         veg = self._vegetation(small)
@@ -400,7 +399,7 @@ class LettuceDetector:
                     counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
-            heads += self._rosettes(veg, heads, self._gsd_centre * sx, counts)
+            heads += self._rosettes(veg, heads, gsd, counts)
         t = lap("measure", t)
 
         out = self._project(heads, sx, sy, cut)

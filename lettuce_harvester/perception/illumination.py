@@ -49,9 +49,11 @@ def illumination_level(small: np.ndarray, window_px: float) -> np.ndarray:
     averaged over 8 x 8 blocks.
 
     The median (not a mean) keeps the straight edge of a hard cast shadow where it is (to
-    within a block), so the two sides are normalised each by its own light; the window spans
-    several head balls, so a pale ball does not set its own level. Reflectance differences
-    larger than the window (soil beside a canopy) remain partly in the estimate.
+    within a block), so the two sides are normalised each by its own light. The window must
+    be larger than the largest ball (the caller passes 4 ball radii: a ball then covers less
+    than half of it), so a pale ball does not set its own level; shadows smaller than half
+    the window (a plant's) are not normalised, only the ratio cues cancel them. Reflectance
+    differences larger than the window (soil beside a canopy) remain partly in the estimate.
     """
     h, w = small.shape[:2]
     tw, th = max(8, w // 8), max(8, h // 8)

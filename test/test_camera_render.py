@@ -204,4 +204,4 @@ def test_varieties_render(variety: str) -> None:
         dist = np.hypot(xx - u, yy - v)
         ring = img[(dist > 0.6 * rr) & (dist < 1.0 * rr)]  # outer leaves (+ inner, soil)
         red = (ring[:, 1] < ring[:, 0]) & (ring[:, 1] < ring[:, 2])
-        assert red.mean() > 0.15  # the green variety: 0
+        assert red.mean() > 0.15

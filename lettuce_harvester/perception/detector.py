@@ -2,19 +2,29 @@
 
 Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it within a few ms):
 
-1. vegetation: normalized excess green (float, clipped) > Otsu threshold, opening/closing;
+0. illumination: the frame is divided by its local illumination (``illumination.py``: the
+   median of the brightest channel over 4 ball radii, which keeps a hard shadow's edge), so
+   exposure, vignetting and shadows do not move the thresholds below;
+1. vegetation: normalized excess green (float, clipped) > Otsu threshold, or green the
+   smallest channel (anthocyanin: red varieties), opening/closing;
 2. head balls: the compact head is paler (higher r/g), less saturated and smoother (low local
    contrast) than the wrapper leaves around it; ``ball_score`` combines the three (a linear
    discriminant), thresholded by Otsu over the vegetation (clamped), grown by hysteresis,
-   opened to detach glints and midribs; only inside plants (vegetation with enclosed holes);
+   opened to detach glints and midribs; only inside plants (vegetation with enclosed holes,
+   a ball-sized hole cut by the image border included); a neutral (whitish or clipped) pixel
+   brighter than its surroundings counts as ball colour there;
 3. splitting: components with more than one distance-transform peak are split (each pixel to
    the inscribed disc it lies deepest in: the distance-transform watershed for touching
    discs); a split part's centre comes from a circle fit to its share of the outline;
 4. checks: equivalent radius on the ground (via the camera's metres per pixel at the blob)
-   against the expected ball size, hull circularity, solidity, elongation, vegetation around
-   the ball, not cut by the border; this rejects weeds, stones, straw, glints and midribs;
+   against the expected ball size, hull circularity, solidity, elongation (judged on the
+   ground for an oblique camera, ``oblique.py``), vegetation around the ball; this rejects
+   weeds, stones, straw, glints and midribs. A ball cut by the image border is measured by a
+   circle fitted to its visible arc (``border.py``) and reported, flagged ``at_border``,
+   when at least ``border_min_visible`` of it is in the image;
 5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
-   head whose ball is hidden) gives a head at its centre, with a lower confidence;
+   head whose ball is hidden), outlined by soil, in a frame that is mostly soil, gives a head
+   at its centre, with a lower confidence;
 6. centre by image moments, the ray through it intersected with the plane of the heads,
    ``z = head_height_m`` above the ground (set by the growth stage), giving the ground point
    below the head: a head seen near the image edge is displaced outwards by parallax

@@ -460,7 +460,7 @@ class LettuceDetector:
         # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
         colour_ok = (((pale > np.float32(p.pale_ratio_min))
                       & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-                     | (inside & neutral_bright(small, 4.0 * r_min_px, around)))
+                     | (inside & neutral_bright(small, 4.0 * r_min_px, around, (b, g, r))))
         score = ball_score(small, pale)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)

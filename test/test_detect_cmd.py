@@ -39,8 +39,9 @@ def frame() -> tuple[np.ndarray, np.ndarray]:
 def test_json_lines_with_head_fields(
         tmp_path: Path, frame: tuple[np.ndarray, np.ndarray],
         capsys: pytest.CaptureFixture[str]) -> None:
-    """--json prints one JSON object per image with u, v, x, y, radius, confidence per head,
-    and the positions match the rendered truth to 10 mm."""
+    """--json prints one JSON object per image with u, v, x, y, radius, confidence,
+    at_border, visible_fraction per head, and the positions match the rendered truth to
+    10 mm."""
     image, truth = frame
     path = tmp_path / "a.png"
     cv2.imwrite(str(path), image)
@@ -49,7 +50,8 @@ def test_json_lines_with_head_fields(
     assert len(lines) == 1
     rec = json.loads(lines[0])
     assert rec["error"] is None and rec["width"] == 640
-    assert all(set(h) == {"u", "v", "x", "y", "radius", "confidence"} for h in rec["heads"])
+    assert all(set(h) == {"u", "v", "x", "y", "radius", "confidence", "at_border",
+                          "visible_fraction"} for h in rec["heads"])
     xy = np.array([[h["x"], h["y"]] for h in rec["heads"]])
     for g in truth:
         assert np.min(np.hypot(*(xy - g).T)) < 0.010

@@ -52,7 +52,10 @@ def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
     res = np.zeros(len(x))
     for _ in range(2):
         a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
-        sol, *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
+        try:  # normal equations of the 3-parameter linear fit (well conditioned here)
+            sol = np.linalg.solve(a.T @ a, a.T @ (x[keep] ** 2 + y[keep] ** 2))
+        except np.linalg.LinAlgError:
+            return None
         cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
         r2 = sol[2] + cu * cu + cv_ * cv_
         if r2 <= 0:
@@ -112,14 +115,12 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     if vis < min_visible:
         return None
     angles = np.arctan2(ys - v, xs - u)
-    bins = np.unique(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36)
-    if len(bins) < 0.4 * 36:
+    bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
+                       minlength=36)
+    if np.count_nonzero(bins) < 0.4 * 36:
         return None
     fill = min(1.0, area_px / max(1e-9, vis * math.pi * r * r))
     roundness = max(0.0, 1.0 - 2.0 * rms / r)
-    cv2_area = float(cv2.contourArea(contour))  # sanity: a contour enclosing no area
-    if cv2_area <= 0.0:
-        return None
     return CutCircle(float(u), float(v), float(r), vis, roundness, fill)
 
 

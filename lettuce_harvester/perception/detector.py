@@ -2,20 +2,37 @@
 
 Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it within a few ms):
 
-1. vegetation: normalized excess green (float, clipped) > Otsu threshold, opening/closing;
+0. illumination: the frame is divided by its local illumination (``illumination.py``: the
+   median of the brightest channel over 4 ball radii, which keeps a hard shadow's edge), so
+   exposure, vignetting and shadows do not move the thresholds below;
+1. vegetation: normalized excess green (float, clipped) > Otsu threshold, or green the
+   smallest channel (anthocyanin: red varieties), opening/closing;
 2. head balls: the compact head is paler (higher r/g), less saturated and smoother (low local
    contrast) than the wrapper leaves around it; ``ball_score`` combines the three (a linear
    discriminant), thresholded by Otsu over the vegetation (clamped), grown by hysteresis,
-   opened to detach glints and midribs; only inside plants (vegetation with enclosed holes);
+   opened to detach glints and midribs; only inside plants (vegetation with enclosed holes,
+   a ball-sized hole cut by the image border included); a neutral (whitish or clipped) pixel
+   brighter than its surroundings counts as ball colour there;
 3. splitting: components with more than one distance-transform peak are split (each pixel to
    the inscribed disc it lies deepest in: the distance-transform watershed for touching
    discs); a split part's centre comes from a circle fit to its share of the outline;
 4. checks: equivalent radius on the ground (via the camera's metres per pixel at the blob)
-   against the expected ball size, hull circularity, solidity, elongation, vegetation around
-   the ball, not cut by the border; this rejects weeds, stones, straw, glints and midribs;
+   against the expected ball size, hull circularity, solidity, elongation (judged on the
+   ground for an oblique camera, ``oblique.py``), vegetation around the ball; this rejects
+   weeds, stones, straw, glints and midribs. A ball cut by the image border is measured by a
+   circle fitted to its visible arc (``border.py``) and reported, flagged ``at_border``,
+   when at least ``border_min_visible`` of it is in the image;
 5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
-   head whose ball is hidden) gives a head at its centre, with a lower confidence;
-6. centre by image moments, projected to the ground plane ``z = plane_height_m``.
+   head whose ball is hidden), outlined by soil, in a frame that is mostly soil, gives a head
+   at its centre, with a lower confidence;
+6. centre by image moments, the ray through it intersected with the plane of the heads,
+   ``z = head_height_m`` above the ground (set by the growth stage), giving the ground point
+   below the head: a head seen near the image edge is displaced outwards by parallax
+   (h / H times its distance from the nadir for a camera H above the ground), which a
+   flat-ground projection would keep as error. Sizes use the same plane. Calibration-free
+   (``scale=`` without a camera model, ``pixel_scale.py``): sizes come from the scale hint
+   and there is no projection (x, y, radius NaN; pixel centre and ``radius_px`` only);
+   steps 0-5, the border cut included, are the same.
 
 Works the same on open soil and under a closed canopy, because step 2 never needs soil.
 Bad input (wrong encoding or dtype, unexpected size, empty, black, saturated, NaN) returns no
@@ -36,12 +53,16 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
+from .border import fill_border_holes, measure_cut
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
+from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
+from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
 from .pixel_scale import PixelScale
 from .segmentation import (
     disk,
     excess_green,
     fill_holes,
+    green_minimum_mask,
     local_contrast,
     open_close,
     split_float,
@@ -88,6 +109,10 @@ class DetectorParams:
                                             -0.5, 1.0)
     vegetation_threshold_max: float = param(0.14, "upper clamp of the Otsu threshold on "
                                             "normalized ExG, unitless", -0.5, 1.0)
+    anthocyanin_threshold: float = param(0.04, "(min(r, b) - g) / (r + g + b) above which a "
+                                         "pixel is red or purple leaf (anthocyanin absorbs "
+                                         "green; soil, straw and stones have b < g); 1 = off",
+                                         0.0, 1.0)
     ball_score_min: float = param(0.90, "lower clamp of the Otsu threshold on the ball score "
                                   "(see BALL_SCORE_WEIGHTS), unitless", -5.0, 5.0)
     ball_score_max: float = param(1.10, "upper clamp of the ball-score threshold", -5.0, 5.0)
@@ -116,12 +141,28 @@ class DetectorParams:
     min_leaf_ring: float = param(0.6, "smallest vegetation fraction in the ring around a ball",
                                  0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
-                                  "px) are cut off and rejected", 0, 100)
+                                  "px) are cut by it (see border_min_visible)", 0, 100)
+    border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
+                                      "at_border, centre and size from a circle fitted to its "
+                                      "visible arc) when at least this share of it is inside "
+                                      "the image; 1 = never", 0.5, 1.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
+    rosette_max_cover: float = param(0.3, "the rosette fallback runs only on open soil: in "
+                                     "frames whose vegetation cover exceeds this the crop is "
+                                     "heading (heads show balls) and a ball-less round blob is "
+                                     "a cluster of leaves", 0.0, 1.0)
     min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
-    plane_height_m: float = param(0.0, "height of the plane the head centres are projected "
-                                  "onto (0 = ground; head tops are higher), m", -1.0, 2.0)
+    head_height_m: float = param(0.0, "height above the ground of the heads as the camera sees "
+                                 "them (the ball's outline), m, set by the growth stage "
+                                 "(about 0.05 young, 0.10-0.20 at harvest); head centres "
+                                 "are projected onto this plane and sizes measured on it",
+                                 0.0, 0.5)
+    normalise_illumination: bool = param(True, "divide the frame by its local illumination "
+                                         "(median of the brightest channel over 4 largest "
+                                         "ball radii) before the colour and texture cues, so "
+                                         "exposure, vignetting and shadows do not move the "
+                                         "thresholds")
     black_level: float = param(6.0, "mean intensity below which a frame is black, 0..255",
                                0.0, 255.0)
     saturated_fraction: float = param(0.5, "fraction of saturated pixels (all channels >= 250) "
@@ -150,7 +191,12 @@ class Head:
     """A detected head: pixel centre (u, v) in the input image, ground centre (x, y) in the
     vehicle frame in metres, head-ball radius in metres, confidence in [0, 1], head-ball
     radius in input-image pixels. Without a calibration (pixel-only mode) x, y and radius
-    are NaN."""
+    are NaN.
+
+    ``at_border``: the ball is cut by the image border; its centre and radius come from a
+    circle fitted to the visible arc, and ``visible_fraction`` is the share of that disc
+    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole).
+    """
 
     u: float
     v: float
@@ -159,15 +205,19 @@ class Head:
     radius: float
     confidence: float
     radius_px: float = math.nan
+    at_border: bool = False
+    visible_fraction: float = 1.0
 
-    def to_dict(self) -> dict[str, float | None]:
+    def to_dict(self) -> dict[str, float | bool | None]:
         """JSON-friendly dict (px, m); NaN (no calibration) becomes None (JSON null)."""
         def num(value: float, digits: int) -> float | None:
             return round(value, digits) if math.isfinite(value) else None
 
         return {"u": round(self.u, 2), "v": round(self.v, 2), "x": num(self.x, 5),
                 "y": num(self.y, 5), "radius": num(self.radius, 5),
-                "radius_px": num(self.radius_px, 2), "confidence": round(self.confidence, 3)}
+                "radius_px": num(self.radius_px, 2), "confidence": round(self.confidence, 3),
+                "at_border": bool(self.at_border),
+                "visible_fraction": round(self.visible_fraction, 3)}
 
 
 @dataclass
@@ -223,7 +273,9 @@ class _Blob:
     solidity: float
     elongation: float  # major / minor axis from second moments
     ring: float
-    touches_border: bool
+    touches_border: bool  # cut by the border and not measurable as a cut disc
+    at_border: bool = False  # cut by the border, measured from its visible arc
+    visible: float = 1.0  # share of the ball inside the image
 
 
 class LettuceDetector:
@@ -247,16 +299,30 @@ class LettuceDetector:
             self.camera = CameraModel()
         self._scale = scale
         self._warner = _RateLimitedWarner(self.params.warn_interval_s, clock)
-        if scale is not None:
+        self._work_xy = (1.0, 1.0)  # input px per work px of the frame being processed
+        self._oblique = False
+        z = self.params.head_height_m
+        if scale is not None:  # size checks from the hint, constant over the image
             self._gsd_centre = scale.metres_per_pixel
+        if self.camera is None:
             return
-        w, h = self.camera.size  # type: ignore[union-attr]  # set above
+        w, h = self.camera.size
         centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
-        gsd = float(self.camera.metres_per_pixel(  # type: ignore[union-attr]
-            centre, self.params.plane_height_m)[0])
+        gsd = float(self.camera.metres_per_pixel(centre, z)[0])
         if not math.isfinite(gsd) or gsd <= 0.0:
+            if scale is not None:
+                return
             raise ParamError("camera: the image centre does not look at the ground plane")
-        self._gsd_centre = gsd
+        if scale is None:
+            self._gsd_centre = gsd
+        # an oblique camera: balls are smaller far away (sizes are checked at each blob's own
+        # scale) and foreshortened (shapes are judged on the ground, see oblique.py)
+        uu, vv = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
+        grid = self.camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())), z)
+        grid = grid[np.isfinite(grid) & (grid > 0)]
+        gsd_far = float(np.max(grid)) if len(grid) else gsd
+        jac = ground_jacobian(self.camera, centre[0, 0], centre[0, 1], z)
+        self._oblique = gsd_far > 1.01 * gsd or anisotropy(jac) > 1.01
 
     @property
     def bad_input_counts(self) -> dict[str, int]:
@@ -343,33 +409,45 @@ class LettuceDetector:
             return self._refuse(reason, detail, t0)
         t = lap("exposure", t)
 
+        self._work_xy = (sx, sy)
+        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
+        ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
+        ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
+        if p.normalise_illumination:
+            small = normalise_illumination(small, 4.0 * ball_r_max)
+            t = lap("illumination", t)
+
         veg = self._vegetation(small)
         cover = float(np.count_nonzero(veg)) / veg.size
         counts["vegetation_px"] = int(np.count_nonzero(veg))
         t = lap("vegetation", t)
 
-        gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
-        ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
-        ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
-        balls = self._ball_mask(small, veg, ball_r_min)
+        around = REFERENCE_LEVEL if p.normalise_illumination else None
+        balls = self._ball_mask(small, veg, ball_r_min, around)
         t = lap("ball_mask", t)
 
         blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
         t = lap("split", t)
 
         heads: list[tuple[float, float, float, float]] = []  # u, v (work px), radius px, conf
+        cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
         for b, f in zip(blobs, local, strict=True):
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
+            if b.at_border:
+                conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
             if conf >= p.min_confidence:
                 heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
+                cut.append((b.at_border, b.visible))
+                if b.at_border:
+                    counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
-        if p.rosette_fallback:
+        if p.rosette_fallback and cover <= p.rosette_max_cover:
             heads += self._rosettes(veg, heads, gsd, counts)
         t = lap("measure", t)
 
-        out = self._project(heads, sx, sy)
+        out = self._project(heads, sx, sy, cut)
         counts["heads"] = len(out)
         lap("project", t)
         times["total"] = 1e3 * (time.perf_counter() - t0)
@@ -385,7 +463,7 @@ class LettuceDetector:
             return np.full(len(centres), self._gsd_centre * math.sqrt(sx * sy))
         c = np.array(centres, dtype=float)
         uv = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
-        g = self.camera.metres_per_pixel(uv, self.params.plane_height_m) * math.sqrt(sx * sy)
+        g = self.camera.metres_per_pixel(uv, self.params.head_height_m) * math.sqrt(sx * sy)
         return np.where(np.isfinite(g) & (g > 0), g, self._gsd_centre * sx)
 
     def _vegetation(self, small: np.ndarray) -> np.ndarray:
@@ -394,9 +472,12 @@ class LettuceDetector:
         thr = threshold_clamped(exg, -0.5, 1.0, p.vegetation_threshold_min,
                                 p.vegetation_threshold_max)
         mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
+        if p.anthocyanin_threshold < 1.0:  # red and purple leaves are plants too
+            mask[green_minimum_mask(small, p.anthocyanin_threshold)] = 255
         return open_close(mask, 1, 1)
 
-    def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float) -> np.ndarray:
+    def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
+                   around: float | None = None) -> np.ndarray:
         """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
         between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
         core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
@@ -404,17 +485,22 @@ class LettuceDetector:
         p = self.params
         b, g, r = split_float(small)
         pale = cv2.divide(r, g + np.float32(8.0))
-        colour_ok = ((pale > np.float32(p.pale_ratio_min))
-                     & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-        score = ball_score(small, pale, p.ball_score_weights)
-        thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
-                                (veg > 0) & colour_ok)
         # plants with the holes their wrapper leaves enclose (balls that are too pale or
         # saturated to pass as vegetation), gaps up to ~1.6 r_min closed first
         side = 2 * max(1, round(0.8 * r_min_px)) + 1
         closed = cv2.morphologyEx(veg, cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_RECT, (side, side)))
+        # (a ball-sized hole cut by the image border counts: the border is not soil)
+        closed = fill_border_holes(closed, math.pi * (4.0 * r_min_px) ** 2)
         inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
+        # ball colour: between dark leaf and soil in r/g, greener than blue; or, enclosed by
+        # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
+        colour_ok = (((pale > np.float32(p.pale_ratio_min))
+                      & (pale < np.float32(p.pale_ratio_max)) & (g > b))
+                     | (inside & neutral_bright(small, 4.0 * r_min_px, around, (b, g, r))))
+        score = ball_score(small, pale, p.ball_score_weights)
+        thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
+                                (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
         mask = np.where(core, np.uint8(255), np.uint8(0))
         k = max(1, round(0.5 * r_min_px))
@@ -549,7 +635,7 @@ class LettuceDetector:
         m = cv2.moments(part, binaryImage=True)
         if m["m00"] <= 0:
             return None
-        area = m["m00"]
+        area = pixels = m["m00"]
         cu, cv_ = m["m10"] / area, m["m01"] / area
         common = math.sqrt(max(0.0, (m["mu20"] - m["mu02"]) ** 2 + 4.0 * m["mu11"] ** 2))
         lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
@@ -566,6 +652,12 @@ class LettuceDetector:
         circ = (min(1.0, 4.0 * math.pi * hull_area_true / hull_perim_true ** 2)
                 if hull_perim > 0 else 0.0)
         solidity = min(1.0, area / hull_area_true) if hull_area > 0 else 0.0
+        if self._oblique:  # roundness on the ground (solidity is kept by a linear map)
+            a = self._shape_map(cu + x0, cv_ + y0)
+            if a is not None:
+                elongation = ground_elongation(m["mu20"], m["mu11"], m["mu02"], a)
+                perim = ground_perimeter(hull, a) + math.pi
+                circ = min(1.0, 4.0 * math.pi * hull_area_true / perim ** 2)
         if fit is not None and 0.75 <= fit[2] / math.sqrt(area / math.pi) <= 1.5:
             cu, cv_ = fit[0], fit[1]
             area = math.pi * fit[2] * fit[2]
@@ -576,7 +668,22 @@ class LettuceDetector:
         margin = self.params.border_margin_px
         border = (bx + x0 <= margin or by + y0 <= margin or bx + x0 + bw >= w - margin
                   or by + y0 + bh >= h - margin)
+        if border and self.params.border_min_visible < 1.0:
+            img_fit = None if fit is None else (fit[0] + x0, fit[1] + y0, fit[2])
+            c = measure_cut(cnt + np.array([x0, y0], np.int32), pixels, w, h, margin, img_fit,
+                            self.params.border_min_visible)
+            if c is not None:  # shape checks on the arc: roundness, fill; no elongation
+                ring = self._ring_fraction(veg, c.u, c.v, c.r)
+                return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, c.fill, 1.0, ring,
+                             False, True, c.visible_fraction)
         return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
+
+    def _shape_map(self, u: float, v: float) -> np.ndarray | None:
+        """Unit-determinant pixel -> ground shape map at work-scale pixel (u, v)."""
+        sx, sy = self._work_xy
+        jac = ground_jacobian(self.camera, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5,
+                              self.params.head_height_m)
+        return shape_map(jac @ np.diag([sx, sy]))
 
     @staticmethod
     def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
@@ -638,7 +745,10 @@ class LettuceDetector:
                 continue
             for part, fit in self._split(comp, 0.6 * r_min, counts):
                 blob = self._measure(part, veg, x, y, fit)
-                if blob is None or blob.touches_border:
+                if blob is None or blob.touches_border or blob.at_border:
+                    continue
+                if blob.ring > 0.5:  # not outlined by soil: a leaf cluster in a canopy
+                    counts["rosette_not_isolated"] = counts.get("rosette_not_isolated", 0) + 1
                     continue
                 r = math.sqrt(blob.area / math.pi)
                 if not 0.8 * r_min <= r <= 1.2 * r_max or blob.solidity < 0.7:
@@ -651,25 +761,32 @@ class LettuceDetector:
         return out
 
     def _project(self, heads: list[tuple[float, float, float, float]], sx: float,
-                 sy: float) -> list[Head]:
+                 sy: float, cut: list[tuple[bool, float]] | None = None) -> list[Head]:
+        """Work-scale (u, v, radius px, confidence) -> Heads: pixel centre in the input image,
+        ground point below the head (the ray meets z = head_height_m), radius in metres on
+        that plane. ``cut`` gives (at_border, visible fraction) of the first heads."""
         if not heads:
             return []
+        cut = cut or []
         arr = np.array(heads, dtype=float)
         uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
-        z = self.params.plane_height_m
+        z = self.params.head_height_m
         r_px = arr[:, 2] * math.sqrt(sx * sy)
+        flags = [cut[k] if k < len(cut) else (False, 1.0) for k in range(len(arr))]
         if self.camera is None:  # calibration-free: pixels only
             return [Head(float(uv[k, 0]), float(uv[k, 1]), math.nan, math.nan, math.nan,
-                         float(arr[k, 3]), float(r_px[k])) for k in range(len(arr))]
+                         float(arr[k, 3]), float(r_px[k]), bool(flags[k][0]),
+                         float(flags[k][1])) for k in range(len(arr))]
         ground = self.camera.pixel_to_ground(uv, z)
         gsd = self.camera.metres_per_pixel(uv, z)
         out = []
         for k in range(len(arr)):
             if not np.all(np.isfinite(ground[k])):
                 continue
+            at_border, visible = flags[k]
             out.append(Head(float(uv[k, 0]), float(uv[k, 1]), float(ground[k, 0]),
                             float(ground[k, 1]), float(r_px[k] * gsd[k]),
-                            float(arr[k, 3]), float(r_px[k])))
+                            float(arr[k, 3]), float(r_px[k]), bool(at_border), float(visible)))
         return out
 
 
@@ -677,9 +794,23 @@ CONFIG_GROUPS: dict[str, type] = {**CAMERA_GROUPS, "detector": DetectorParams}
 """Every parameter group of ``config/camera.yaml`` (prefix -> dataclass)."""
 
 
+RENAMED = {"detector.plane_height_m": "detector.head_height_m"}
+"""Parameters that were renamed (old key -> new key): an old key is refused with the new name,
+since a silently ignored height would move every head."""
+
+
+def _refuse_renamed(flat: Mapping[str, Any], source: str) -> None:
+    for old, new in RENAMED.items():
+        if old in flat:
+            where = f"{source}: " if source else ""
+            raise ParamError(f"{where}{old} was renamed to {new} (height of the heads above "
+                             f"the ground, m, in [0, 0.5]); rename the key")
+
+
 def detector_params_from_flat(flat: Mapping[str, Any], source: str = "") -> DetectorParams:
     """DetectorParams from flat dotted names (``detector.work_width_px`` ...); ParamError names
-    the key and range of an invalid value."""
+    the key and range of an invalid value, and the new name of a renamed key."""
+    _refuse_renamed(flat, source)
     return build(DetectorParams, flat, "detector", source)
 
 
@@ -689,6 +820,7 @@ def load_camera_config(path: str | Path | None = None,
     model and detector parameters. Unknown keys and out-of-range values raise ParamError."""
     path = Path(path) if path is not None else config_dir() / "camera.yaml"
     flat = load_params_file(path, node_name)
+    _refuse_renamed(flat, str(path))
     check_known(flat, CONFIG_GROUPS, str(path))
     camera = camera_model_from_flat(flat, str(path), path.parent)
     return camera, detector_params_from_flat(flat, str(path))

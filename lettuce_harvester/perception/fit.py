@@ -5,7 +5,8 @@ Three steps, all deterministic (no random numbers):
 1. **ball-score weights** by a linear discriminant (Fisher's) between the pixels near the
    labelled centres (the head ball: within 0.15 of the head diameter) and the vegetation
    pixels of the ring around them (0.35-0.5 of the diameter: wrapper leaves), on the same
-   features and at the same scale as the detector (``detector.ball_score`` with unit weights).
+   features and at the same scale as the detector (``detector.ball_score`` with unit weights,
+   on the illumination-normalised work image).
    The weights are scaled so balls and leaves lie 0.85 apart, as with the defaults, and the
    ball-score clamps are put about their midpoint;
 2. **statistics of the labelled heads**: the head diameter range from the labelled diameters
@@ -36,6 +37,7 @@ from ..params import ParamError, build, to_flat
 from .camera_model import CameraModel
 from .detector import DetectorParams, ball_score
 from .evaluation import Summary, score_image
+from .illumination import normalise_illumination
 from .image_setup import DetectorSetup
 from .labels import LabelPoint
 from .segmentation import excess_green
@@ -64,22 +66,32 @@ def evaluate(samples: Sequence[Sample], params: DetectorParams,
         result = det.detect(s.image, "bgr8")
         uv = np.array([[h.u, h.v] for h in result.heads], dtype=float).reshape(-1, 2)
         scores.append(score_image(s.name, uv, s.labels, 0.25 * s.setup.nominal_head_px(),
-                                  match_radius_px, s.setup.camera, params.plane_height_m))
+                                  match_radius_px, s.setup.camera, params.head_height_m))
     return Summary(scores)
 
 
 # ------------------------------------------------------------------- step 1: the weights
 
 
-def _work_image(image: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, float]:
-    """The detector's downscaled copy (INTER_AREA, never upscaled) and its scale factor
-    (input px per work px)."""
+def _work_image(s: Sample, params: DetectorParams) -> tuple[np.ndarray, float]:
+    """The detector's downscaled copy (INTER_AREA, never upscaled), divided by its local
+    illumination as the detector does (``detector.normalise_illumination``, same window: 4
+    largest ball radii at the image centre's scale), and its scale factor (input px per work
+    px)."""
+    image = s.image
     h, w = image.shape[:2]
     scale = min(1.0, params.work_width_px / w)
     sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
     small = image if (sw, sh) == (w, h) else cv2.resize(image, (sw, sh),
                                                         interpolation=cv2.INTER_AREA)
-    return small, w / sw
+    k = w / sw
+    if params.normalise_illumination:
+        centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
+        gsd = float(s.setup.metres_per_pixel(centre, params.head_height_m)[0]) * k
+        if math.isfinite(gsd) and gsd > 0:
+            r_max = 0.5 * params.head_diameter_max_m * params.ball_fraction_max / gsd
+            small = normalise_illumination(small, 4.0 * r_max)
+    return small, k
 
 
 def _features(small: np.ndarray) -> np.ndarray:
@@ -95,7 +107,7 @@ def _expected_diameter_px(s: Sample, p: LabelPoint, params: DetectorParams) -> f
     range at the label's ground sampling."""
     if math.isfinite(p.diameter_px):
         return p.diameter_px
-    gsd = float(s.setup.metres_per_pixel(np.array([[p.u, p.v]]), params.plane_height_m)[0])
+    gsd = float(s.setup.metres_per_pixel(np.array([[p.u, p.v]]), params.head_height_m)[0])
     return 0.5 * (params.head_diameter_min_m + params.head_diameter_max_m) / gsd
 
 
@@ -112,7 +124,7 @@ def _pixel_sets(samples: Sequence[Sample], params: DetectorParams) -> _PixelSets
     for s in samples:
         if not s.labels:
             continue
-        small, k = _work_image(s.image, params)
+        small, k = _work_image(s, params)
         feats = _features(small)
         veg = excess_green(small) > np.float32(params.vegetation_threshold_min)
         hh, ww = veg.shape
@@ -158,7 +170,7 @@ def fit_weights(samples: Sequence[Sample], params: DetectorParams) -> DetectorPa
 def _blob_diameter_px(s: Sample, p: LabelPoint, params: DetectorParams) -> float:
     """Equivalent diameter (input px) of the vegetation blob holding a label, when that blob
     holds no other label and does not touch the border (open soil); NaN otherwise."""
-    small, k = _work_image(s.image, params)
+    small, k = _work_image(s, params)
     veg = (excess_green(small) > np.float32(params.vegetation_threshold_max)).astype(np.uint8)
     veg = cv2.morphologyEx(veg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     _, lab, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
@@ -185,7 +197,7 @@ def fit_statistics(samples: Sequence[Sample], params: DetectorParams) -> Detecto
                 s, p, params)
             if math.isfinite(d):
                 gsd = float(s.setup.metres_per_pixel(np.array([[p.u, p.v]]),
-                                                     params.plane_height_m)[0])
+                                                     params.head_height_m)[0])
                 diam_m.append(d * gsd)
     out = params
     if len(diam_m) >= 2:

@@ -3,7 +3,7 @@
 ``BABY_COS`` is a variety the detector's defaults were not made for: small heads (9-13 cm
 across instead of 15-30 cm) with a darker, more saturated heart, planted in three rows 0.28 m
 apart with 0.22 m between plants, under everyday exposure (0.8-1.2). The defaults find about
-40 % of its heads (their head-ball size check expects larger balls).
+45 % of its heads (their head-ball size check expects larger balls).
 
 ``photo_set`` renders frames along the rows and labels every head whose centre lies in the
 image (pixel centre, and the head diameter in pixels when asked), as a grower would click

@@ -155,7 +155,7 @@ class Detection:
         key = (width, height)
         if key not in self._setups:
             st = setup_for(self.base, width, height, self.head_diameter_px,
-                           self.params.plane_height_m)
+                           self.params.head_height_m)
             self._setups[key] = (st, st.detector(self.params))
             if st.warning:
                 self.warnings.append(st.warning)
@@ -274,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"detect: cannot write {target}", file=sys.stderr)
                 status = 1
     if labels is not None:
-        status = max(status, _evaluate(args, labels, scored, params.plane_height_m))
+        status = max(status, _evaluate(args, labels, scored, params.head_height_m))
     return status
 
 

@@ -165,7 +165,8 @@ def baby_cos() -> tuple[list, list]:
 def test_fitted_beats_defaults_on_held_back_photos(baby_cos: tuple[list, list]) -> None:
     """The target: fitted on 5 photos with point labels (no diameters), the detector's F1
     on 10 other photos of the same variety beats the defaults' by more than 0.2 (measured:
-    0.60 -> 0.92) and its recall doubles; the fit itself never scores below its start."""
+    0.61 -> 0.98 with the detector of issue 11; 0.60 -> 0.92 before it) and its recall
+    doubles; the fit itself never scores below its start."""
     fit_photos, held = baby_cos
     setup = setup_for(CameraModel(), 640, 480)
     t0 = time.perf_counter()
@@ -211,6 +212,7 @@ def test_detect_fit_writes_a_loadable_params_file(
     package = yaml.safe_load((config_dir() / "camera.yaml").read_text())
     assert {g: set(v) for g, v in ours.items()} == {
         g: set(v) for g, v in package["camera_node"]["ros__parameters"].items()}
+    assert "head_height_m" in ours["detector"] and "plane_height_m" not in ours["detector"]
     assert _run(["detect", paths[0], "--camera", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["heads"]
     assert _run(argv) == 2

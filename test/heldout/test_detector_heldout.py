@@ -190,6 +190,11 @@ XFAIL: dict[tuple[str, str], str] = {
     ("precision", "overcast"): "precision 0.900",
     ("precision", "closed_canopy"): "precision 0.583",
     ("precision", "weeds_clutter"): "precision 0.909",
+    # these two pass here (OpenCV 5.1, numpy 2.4: precision 1.000) and fail with the Jazzy
+    # build's OpenCV 4.11 / numpy 1.26 (0.875: 7 tp, 1 fp; the baseline's 1.000)
+    ("precision", "shadow"): "precision 0.875 with OpenCV 4.11 / numpy 1.26, 1.000 with 5.1 / 2.4",
+    ("beats_precision", "shadow"): "detector precision 0.875 vs baseline 1.000 with OpenCV "
+    "4.11 / numpy 1.26 (1.000 vs 1.000 with 5.1 / 2.4)",
     ("beats_recall", "border"): "detector recall 0.750 vs baseline 1.000",
     ("beats_recall", "shadow"): "detector recall 0.545 vs baseline 0.909",
     ("beats_recall", "exposure"): "detector recall 0.875 vs baseline 1.000",

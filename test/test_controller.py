@@ -152,7 +152,10 @@ def test_solve_over_its_node_budget_is_flagged_but_not_a_deadline_miss() -> None
         out = c.step(0.04 * k, START, Detections(0.04 * k, np.array([[0.05, 1.0], [-0.04, 1.3]])))
     assert c.stats.solves == 12
     assert c.stats.budget_exceeded >= 1 and c.stats.timed_out == 0
-    assert c.stats.deadline_misses == 0
+    # only a solve longer than the period (a loaded machine) is a deadline miss, never the
+    # node budget
+    late = sum(ms > 1000.0 * c.mpc.control_period_s for ms in c.stats.solve_ms)
+    assert c.stats.deadline_misses == late
     assert out.command in (TrackCommand.LEFT, TrackCommand.STRAIGHT, TrackCommand.RIGHT)
 
 

@@ -145,3 +145,17 @@ def test_register_sets_func() -> None:
     """register() adds 'detect' with positional IMAGE... and sets func=run."""
     args = _parser().parse_args(["detect", "x.png", "y.png", "--json"])
     assert args.func is detect_cmd.run and args.images == ["x.png", "y.png"] and args.json
+
+
+def test_table_marks_heads_cut_by_the_border(capsys: pytest.CaptureFixture[str]) -> None:
+    """The text table says which heads are cut by the image border and how much is visible
+    (the JSON has ``at_border`` / ``visible_fraction``); whole heads get no mark."""
+    head = {"u": 300.7, "v": 1.3, "radius_px": 38.7, "x": -0.03, "y": 1.518, "radius": 0.061,
+            "confidence": 0.69}
+    record = {"image": "f.png", "error": None, "ground": True,
+              "heads": [{**head, "at_border": True, "visible_fraction": 0.53},
+                        {**head, "v": 200.0, "at_border": False, "visible_fraction": 1.0}]}
+    detect_cmd._print_table(record)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].rstrip().endswith("border")
+    assert lines[2].endswith("cut, 53 % visible") and "cut" not in lines[3]

@@ -213,11 +213,14 @@ def _print_table(record: dict[str, Any]) -> None:
     print(f"{record['image']}: {len(record['heads'])} head(s){note}{only}")
     if record["heads"]:
         print(f"  {'u px':>8} {'v px':>8} {'r px':>6} {'x m':>8} {'y m':>8} {'radius m':>9} "
-              f"{'conf':>5}")
+              f"{'conf':>5}  border")
     for hd in record["heads"]:
+        # a head cut by the image border: its visible share (the centre is from the arc)
+        border = (f"  cut, {100 * hd['visible_fraction']:.0f} % visible"
+                  if hd.get("at_border") else "")
         print(f"  {hd['u']:8.1f} {hd['v']:8.1f} {_cell(hd['radius_px'], '.1f', 6)} "
               f"{_cell(hd['x'], '.3f', 8)} {_cell(hd['y'], '.3f', 8)} "
-              f"{_cell(hd['radius'], '.3f', 9)} {hd['confidence']:5.2f}")
+              f"{_cell(hd['radius'], '.3f', 9)} {hd['confidence']:5.2f}{border}")
 
 
 def run(args: argparse.Namespace) -> int:

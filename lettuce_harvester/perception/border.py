@@ -43,7 +43,8 @@ class CutCircle:
 def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
                ) -> tuple[float, float, float, float] | None:
     """Least-squares (Kasa) circle through points with one outlier-trimming pass:
-    (u, v, radius, rms radial residual of the kept points), px; None if ill-posed."""
+    (u, v, radius, rms radial residual of the kept points), px; None if ill-posed. The one
+    circle fit of the detector: split parts' outlines and the visible arcs of cut balls."""
     if len(xs) < min_points:
         return None
     x, y = xs.astype(float), ys.astype(float)
@@ -52,10 +53,7 @@ def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
     res = np.zeros(len(x))
     for _ in range(2):
         a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
-        try:  # normal equations of the 3-parameter linear fit (well conditioned here)
-            sol = np.linalg.solve(a.T @ a, a.T @ (x[keep] ** 2 + y[keep] ** 2))
-        except np.linalg.LinAlgError:
-            return None
+        sol, *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
         cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
         r2 = sol[2] + cu * cu + cv_ * cv_
         if r2 <= 0:

@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
-from .border import fill_border_holes, measure_cut
+from .border import fill_border_holes, fit_circle, measure_cut
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
 from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
 from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
@@ -82,18 +82,29 @@ exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves ab
 The default of the parameter ``detector.ball_score_weights`` (``detect-fit`` refits them)."""
 
 
+def ball_features(small: np.ndarray,
+                  planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Two of the ball score's per-pixel features of a BGR uint8 image (float32): saturation
+    (max - min) / (max + 8) and texture ln(5x5 local contrast + 0.01). ``planes``: the
+    image's (b, g, r) float32 planes if already split."""
+    b, g, r = planes if planes is not None else split_float(small)
+    hi = cv2.max(cv2.max(b, g), r)
+    lo = cv2.min(cv2.min(b, g), r)
+    sat = cv2.divide(hi - lo, hi + np.float32(8.0))
+    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    return sat, cv2.log(local_contrast(gray, 2) + np.float32(0.01))
+
+
 def ball_score(small: np.ndarray, pale: np.ndarray,
-               weights: tuple[float, float, float] | list[float] = BALL_SCORE_WEIGHTS
+               weights: tuple[float, float, float] | list[float] = BALL_SCORE_WEIGHTS,
+               planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                ) -> np.ndarray:
     """Per-pixel head-ball score of a BGR uint8 image, given ``pale`` = r / (g + 8) (float32):
     paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher.
-    ``weights``: of r/g, saturation and ln(local contrast + 0.01)."""
-    b, g, r = cv2.split(small)
-    hi = cv2.max(cv2.max(b, g), r).astype(np.float32)
-    lo = cv2.min(cv2.min(b, g), r).astype(np.float32)
-    sat = cv2.divide(hi - lo, hi + np.float32(8.0))
-    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    texture = cv2.log(local_contrast(gray, 2) + np.float32(0.01))
+    ``weights``: of r/g, saturation and ln(local contrast + 0.01); ``planes`` as in
+    ``ball_features``."""
+    sat, texture = ball_features(small, planes)
     wp, ws, wt = (float(w) for w in weights)
     return cv2.addWeighted(cv2.addWeighted(pale, wp, sat, ws, 0.0), 1.0, texture, wt, 0.0)
 
@@ -444,7 +455,9 @@ class LettuceDetector:
                     counts["at_border"] = counts.get("at_border", 0) + 1
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
-            heads += self._rosettes(veg, heads, gsd, counts)
+            rosettes = self._rosettes(veg, heads, gsd, counts)
+            heads += rosettes
+            cut += [(False, 1.0)] * len(rosettes)  # found whole, on open soil
         t = lap("measure", t)
 
         out = self._project(heads, sx, sy, cut)
@@ -498,7 +511,7 @@ class LettuceDetector:
         colour_ok = (((pale > np.float32(p.pale_ratio_min))
                       & (pale < np.float32(p.pale_ratio_max)) & (g > b))
                      | (inside & neutral_bright(small, 4.0 * r_min_px, around, (b, g, r))))
-        score = ball_score(small, pale, p.ball_score_weights)
+        score = ball_score(small, pale, p.ball_score_weights, (b, g, r))
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
@@ -574,29 +587,6 @@ class LettuceDetector:
                 kept.append((u, v, r))
         return kept
 
-    @staticmethod
-    def _fit_circle(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float] | None:
-        """Least-squares (Kasa) circle through points, one outlier-trimming pass:
-        (u, v, radius) in the points' pixel units, or None if ill-posed."""
-        if len(xs) < 12:
-            return None
-        x, y = xs.astype(float), ys.astype(float)
-        keep = np.ones(len(x), bool)
-        sol = None
-        for _ in range(2):
-            a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
-            rhs = x[keep] ** 2 + y[keep] ** 2
-            sol, *_ = np.linalg.lstsq(a, rhs, rcond=None)
-            cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
-            r2 = sol[2] + cu * cu + cv_ * cv_
-            if r2 <= 0:
-                return None
-            res = np.abs(np.hypot(x - cu, y - cv_) - math.sqrt(r2))
-            keep = res <= max(1.0, 2.5 * float(np.median(res)))
-            if keep.sum() < 12:
-                return None
-        return cu, cv_, math.sqrt(r2)
-
     def _split(self, comp: np.ndarray, r_min_px: float, counts: dict[str, int]
                ) -> list[tuple[np.ndarray, tuple[float, float, float] | None]]:
         """Split touching discs at distance-transform peaks.
@@ -622,7 +612,8 @@ class LettuceDetector:
             part = np.zeros_like(comp)
             part[ys[sel], xs[sel]] = 255
             on_edge = edge[ys[sel], xs[sel]]
-            fit = self._fit_circle(xs[sel][on_edge], ys[sel][on_edge])
+            got = fit_circle(xs[sel][on_edge], ys[sel][on_edge])
+            fit = None if got is None else got[:3]
             parts.append((part, fit))
         return parts
 
@@ -761,18 +752,17 @@ class LettuceDetector:
         return out
 
     def _project(self, heads: list[tuple[float, float, float, float]], sx: float,
-                 sy: float, cut: list[tuple[bool, float]] | None = None) -> list[Head]:
+                 sy: float, cut: list[tuple[bool, float]]) -> list[Head]:
         """Work-scale (u, v, radius px, confidence) -> Heads: pixel centre in the input image,
         ground point below the head (the ray meets z = head_height_m), radius in metres on
-        that plane. ``cut`` gives (at_border, visible fraction) of the first heads."""
+        that plane. ``cut`` gives each head's (at_border, visible fraction)."""
         if not heads:
             return []
-        cut = cut or []
         arr = np.array(heads, dtype=float)
         uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
         z = self.params.head_height_m
         r_px = arr[:, 2] * math.sqrt(sx * sy)
-        flags = [cut[k] if k < len(cut) else (False, 1.0) for k in range(len(arr))]
+        flags = cut
         if self.camera is None:  # calibration-free: pixels only
             return [Head(float(uv[k, 0]), float(uv[k, 1]), math.nan, math.nan, math.nan,
                          float(arr[k, 3]), float(r_px[k]), bool(flags[k][0]),

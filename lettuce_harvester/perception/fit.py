@@ -35,12 +35,12 @@ import numpy as np
 
 from ..params import ParamError, build, to_flat
 from .camera_model import CameraModel
-from .detector import DetectorParams, ball_score
+from .detector import DetectorParams, ball_features
 from .evaluation import Summary, score_image
 from .illumination import normalise_illumination
 from .image_setup import DetectorSetup
 from .labels import LabelPoint
-from .segmentation import excess_green
+from .segmentation import excess_green, split_float
 
 
 @dataclass(frozen=True)
@@ -96,10 +96,9 @@ def _work_image(s: Sample, params: DetectorParams) -> tuple[np.ndarray, float]:
 
 def _features(small: np.ndarray) -> np.ndarray:
     """The ball score's three features per pixel (h, w, 3): r/g, saturation, texture."""
-    _, g, r = (c.astype(np.float32) for c in cv2.split(small))
-    pale = cv2.divide(r, g + np.float32(8.0))
-    return np.dstack([ball_score(small, pale, unit) for unit in
-                      ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))])
+    planes = split_float(small)
+    pale = cv2.divide(planes[2], planes[1] + np.float32(8.0))
+    return np.dstack((pale, *ball_features(small, planes)))
 
 
 def _expected_diameter_px(s: Sample, p: LabelPoint, params: DetectorParams) -> float:

@@ -58,7 +58,7 @@ def photo_set(renderer: SceneRenderer, frames: range | list[int], seed: int = 5,
         t = f.truth
         px = t.heads_px
         inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
-        gsd = renderer.camera.metres_per_pixel(px[inside])
+        gsd = renderer.camera.metres_per_pixel(px[inside], renderer.head_height_m)
         diam = 2.0 * t.head_radius_m[inside] / gsd
         out.append(LabelledPhoto(f"photo{k:03d}.png", f.image,
                                  np.column_stack((px[inside], diam))))

@@ -15,13 +15,12 @@ record). Field frame (paper): x lateral positive right, y along the row, metres.
 
 from __future__ import annotations
 
-import json
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 FORGET_BEHIND_M = 0.5
 """A head the tip is this far past without a crossing seen (e.g. accepted only when already
@@ -40,9 +39,6 @@ class HarvestRecord:
     status: str  # "ok" (|d_lc| <= tolerance) or "off_centre"
     controller_status: str = ""  # the controller's status at the crossing (tracking ...)
 
-    def as_json(self, **extra: Any) -> str:
-        """The record as one JSON line; ``extra`` keys are added (or replace fields)."""
-        return json.dumps({**asdict(self), **extra}, sort_keys=True)
 
 
 @dataclass

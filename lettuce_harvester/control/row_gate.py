@@ -105,11 +105,6 @@ class RowGate:
         pts = np.array(sorted(self._accepted.values(), key=lambda p: p[1])).reshape(-1, 2)
         return pts
 
-    def row_line(self) -> tuple[float, float] | None:
-        """The current row fit x = a + s * y over the last ``history`` accepted heads."""
-        pts = self.history_points()
-        return fit_row(pts[-self.params.history:], self.params.slope_prior_m2)
-
     # -- predictions ------------------------------------------------------------------------
     def predictions(self, y: float, before: np.ndarray) -> list[float]:
         """Predicted row x at ``y`` from the accepted heads ``before`` (sorted by y): the
@@ -152,24 +147,23 @@ class RowGate:
         line = fit_row(pts[pts[:, 1] < y + 1e-9][-max(3, self.params.history // 2):])
         return 0.0 if line is None else line[1]
 
-    def _innovation(self, t: Track, pts: np.ndarray, tip_x: float) -> tuple[float, float,
-                                                                           bool]:
-        """(lateral distance from the nearer prediction, its gate, on the spacing grid)."""
+    def _innovation(self, t: Track, pts: np.ndarray, tip_x: float) -> tuple[float, float]:
+        """(lateral distance from the nearer prediction, its gate), metres."""
         p = self.params
         before = pts[pts[:, 1] < t.y - p.min_spacing_m] if len(pts) else pts
         preds = self.predictions(t.y, before)
         if not preds:
-            return abs(t.x - tip_x), p.initial_gate_m, False
+            return abs(t.x - tip_x), p.initial_gate_m
         d = min(abs(t.x - x) for x in preds)
         spacing = plant_spacing(before[:, 1], p.min_spacing_m)
         on_grid = spacing is not None and spacing_phase(t.y, float(before[-1, 1]),
                                                         spacing) <= p.spacing_tolerance
         if on_grid:
-            return d, p.wide_gate_m, True
+            return d, p.wide_gate_m
         # off the grid of a known spacing: where no plant belongs, so only a head close to
         # the row (a plant set a little out of place) is taken; weeds and blobs between
         # plants, and leaves of the last head, are not
-        return d, (p.gate_m if spacing is None else min(p.gate_m, p.off_grid_gate_m)), False
+        return d, (p.gate_m if spacing is None else min(p.gate_m, p.off_grid_gate_m))
 
     def _model_errors(self, before: np.ndarray) -> tuple[float, float]:
         """RMS one-step-ahead errors (m) of the line and the bend over the last ``history``
@@ -186,8 +180,10 @@ class RowGate:
         return tuple(float(np.sqrt(np.mean(np.square(e)))) if e else math.inf  # type: ignore
                      for e in err)
 
-    def _score(self, t: Track, pts: np.ndarray, tip_x: float) -> float:
-        """How unlike the row's next plant ``t`` is, to choose between close candidates
+    @staticmethod
+    def _score(distances: tuple[tuple[float, float], tuple[float, float]]) -> float:
+        """How unlike the row's next plant a candidate is (its ``_distances``), to choose between
+        close candidates
         (unitless, in standard deviations; lower is better). One criterion, so the choice
         between two candidates is consistent:
 
@@ -199,8 +195,8 @@ class RowGate:
           (anchored on the median phase of the last heads) over ``hypot(spacing_scatter_m,
           the last heads' RMS distance from it)``.
         """
-        lateral, along = self._distances(t, pts, tip_x)
-        return math.hypot(lateral[0] / lateral[1], along[0] / along[1])
+        (lateral, lateral_scale), (along, along_scale) = distances  # from _distances
+        return math.hypot(lateral / lateral_scale, along / along_scale)
 
     def _distances(self, t: Track, pts: np.ndarray, tip_x: float
                    ) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -260,21 +256,23 @@ class RowGate:
             if t.id in self._accepted:
                 continue
             pts = self.history_points()
-            d, gate, _ = self._innovation(t, pts, tip_x)
+            d, gate = self._innovation(t, pts, tip_x)
             taken = [i for i, (_, y) in self._accepted.items() if abs(y - t.y) < p.min_spacing_m]
             rivals = [by_id[i] for i in taken if i in by_id]
             if d > gate or len(rivals) < len(taken):  # off the row, or its slot is settled
                 rejected.append(t)
                 continue
             if rivals:
-                best = min(rivals, key=lambda r: self._score(r, pts, tip_x))
+                dist = {r.id: self._distances(r, pts, tip_x) for r in (*rivals, t)}
+                score = {i: self._score(dd) for i, dd in dist.items()}
+                best = min(rivals, key=lambda r: score[r.id])
                 # a candidate met for the first time is judged on equal terms (the first one
                 # confirmed has no head start); a standing choice needs the margin to flip
-                margin = (p.switch_margin_m / self._distances(best, pts, tip_x)[0][1]
+                margin = (p.switch_margin_m / dist[best.id][0][1]
                           if (best.id, t.id) in self._compared else 0.0)
                 self._compared.add((best.id, t.id))
                 self._compared.add((t.id, best.id))
-                if self._score(t, pts, tip_x) < self._score(best, pts, tip_x) - margin:
+                if score[t.id] < score[best.id] - margin:
                     for r in rivals:  # the candidate is nearer the row: it is the head
                         del self._accepted[r.id]
                         self._rejected_ids.add(r.id)

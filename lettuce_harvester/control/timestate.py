@@ -40,9 +40,7 @@ class TimeStateModel:
     def discretise(cls, mu1_mps: float, dtau_s: float) -> TimeStateModel:
         """Exact ZOH discretisation of eq. (18) over dz3 = mu1 * dtau (eqs. 21-22)."""
         dz3 = mu1_mps * dtau_s
-        a = np.array([[1.0, -dz3], [0.0, 1.0]])
-        b = np.array([-0.5 * dz3 * dz3, dz3])
-        return cls(dz3, a, b)
+        return cls(dz3, *cls.ab(dz3))
 
     @staticmethod
     def ab(dz3_m: float) -> tuple[np.ndarray, np.ndarray]:

@@ -35,11 +35,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench_detection import make_field  # the same randomised rows
+
 from lettuce_harvester.control.geometry import CameraWindow, Pose, VehicleGeometry
 from lettuce_harvester.perception.camera_model import CameraModel, CameraMounting
 from lettuce_harvester.perception.detector import DetectorParams, LettuceDetector
+from lettuce_harvester.perception.evaluation import match
 from lettuce_harvester.sim.camera_render import RenderConditions, SceneRenderer
-from lettuce_harvester.sim.field import Field
 
 GATE_M = 0.05
 REQUIRED_VISIBLE = 0.6
@@ -96,15 +98,6 @@ CONDITIONS = [
 ]
 
 
-def make_field(rng: np.random.Generator, mature: bool, n: int = 14) -> Field:
-    """A wavy row of ``n`` heads with scattered weeds, field frame (m)."""
-    spacing = rng.uniform(0.26, 0.34, n) if mature else rng.uniform(0.28, 0.45, n)
-    ys = 0.9 + np.cumsum(spacing)
-    xs = 0.03 * np.sin(ys * rng.uniform(0.5, 2.0)) + rng.normal(0.0, 0.02, n)
-    weeds = np.column_stack((rng.uniform(-0.3, 0.3, 3 * n), rng.uniform(0.5, ys[-1], 3 * n)))
-    return Field(lettuce=np.column_stack((xs, ys)), weeds=weeds)
-
-
 def detector_for(camera: CameraModel, head_height_m: float) -> LettuceDetector:
     """A default detector projecting at ``head_height_m`` (older code: ``plane_height_m``)."""
     names = {f.name for f in dataclasses.fields(DetectorParams)}
@@ -117,7 +110,7 @@ def frames(cond: Condition, n: int, seed: int):  # noqa: ANN201 - a generator of
     per_style = max(1, n // len(cond.styles))
     for s, style in enumerate(cond.styles):
         rng = np.random.default_rng([seed, s, len(cond.name)])
-        fld = make_field(rng, style == "mature")
+        fld = make_field(rng, style == "mature", 14)
         r = SceneRenderer(fld, cond.camera, seed=seed * 100 + s, style=style,
                           variety=cond.variety, head_height_m=cond.head_height_m)
         y_end = float(fld.lettuce[-1, 1]) - 1.4
@@ -137,15 +130,9 @@ def score(frame, heads, cut: bool) -> tuple[int, int, int, int]:  # noqa: ANN001
     det = np.array([[h.x, h.y] for h in heads]).reshape(-1, 2)
     vis = t.visible_fraction
     req = (vis >= REQUIRED_VISIBLE) & (vis < 1.0) if cut else vis >= 1.0
-    pairs = sorted((float(np.hypot(*(g - d))), i, j) for i, g in enumerate(t.heads_vehicle)
-                   for j, d in enumerate(det) if np.hypot(*(g - d)) < GATE_M)
-    gi: set[int] = set()
-    dj: set[int] = set()
-    for _, i, j in pairs:
-        if i not in gi and j not in dj:
-            gi.add(i)
-            dj.add(j)
-    return int(req.sum()), sum(1 for i in gi if req[i]), len(det), len(dj)
+    # the package's greedy matcher, truth first; nextafter: strictly nearer than GATE_M
+    pairs = match(t.heads_vehicle, det, np.full(len(det), np.nextafter(GATE_M, 0.0)))
+    return int(req.sum()), sum(1 for i, _, _ in pairs if req[i]), len(det), len(pairs)
 
 
 def run_condition(cond: Condition, n: int, seed: int) -> dict[str, float]:
@@ -191,9 +178,12 @@ def parallax(n: int, seed: int, height_m: float = 0.15) -> dict[str, dict[str, f
                     continue
                 at_edge = abs(g[0]) > EDGE_X_M or not EDGE_Y_M[0] <= g[1] <= EDGE_Y_M[1]
                 (edge if at_edge else inner).append(1e3 * e)
-        out[label] = {"edge_n": len(edge), "edge_median": float(np.median(edge)),
-                      "edge_max": float(np.max(edge)), "inner_n": len(inner),
-                      "inner_median": float(np.median(inner)), "inner_max": float(np.max(inner))}
+        def stat(f, v: list[float]) -> float:  # noqa: ANN001 - a numpy reduction
+            return float(f(v)) if v else float("nan")  # few frames: maybe no edge head
+
+        out[label] = {"edge_n": len(edge), "edge_median": stat(np.median, edge),
+                      "edge_max": stat(np.max, edge), "inner_n": len(inner),
+                      "inner_median": stat(np.median, inner), "inner_max": stat(np.max, inner)}
     return out
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from loader_fuzz_inputs import OPENCV_CALIBRATION
 
 from lettuce_harvester.can.config import EcuParams, load_bridge_config
 from lettuce_harvester.control.config import ControllerConfig, load_controller_config
@@ -300,21 +301,7 @@ def test_nesting_limit_of_both_parsers(loader: type | None) -> None:
 
 # --------------------------------------------------------------- 4. OpenCV calibration files
 
-CV_GOOD = """%YAML:1.0
----
-image_width: 640
-image_height: 480
-camera_matrix: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 612.5, 0., 318.2, 0., 611.0, 242.7, 0., 0., 1. ]
-distortion_coefficients: !!opencv-matrix
-   rows: 5
-   cols: 1
-   dt: d
-   data: [ -0.12, 0.03, 5.0e-04, -4.0e-04, 1.0e-03 ]
-"""
+CV_GOOD = OPENCV_CALIBRATION  # a good OpenCV file, the fuzz tests' seed too
 K_DATA = "data: [ 612.5, 0., 318.2, 0., 611.0, 242.7, 0., 0., 1. ]"
 CV_BAD = {
     "truncated": (CV_GOOD[:CV_GOOD.index("rows: 5") + 7], "distortion_coefficients is not a"),

@@ -26,6 +26,16 @@ def renderer() -> SceneRenderer:
     return SceneRenderer(FIELD, seed=5)
 
 
+def _assert_pale_balls_at(image: np.ndarray, heads_px: np.ndarray) -> None:
+    """Every head pixel centre (away from the border) shows a pale ball: r/g > 0.7 over 5x5."""
+    img = image.astype(float)
+    for u, v in heads_px:
+        iu, iv = round(u), round(v)
+        if 3 <= iu < 637 and 3 <= iv < 477:
+            patch = img[iv - 2:iv + 3, iu - 2:iu + 3].reshape(-1, 3).mean(axis=0)
+            assert patch[2] / patch[1] > 0.7, (u, v, patch)
+
+
 def test_same_seed_same_frame_other_seed_other_frame(renderer: SceneRenderer) -> None:
     """Rendering is deterministic for a seed, pose, conditions and frame number."""
     cond = RenderConditions(illumination=0.8, shadow=0.5, shadow_seed=2, noise_sigma=4,
@@ -49,12 +59,7 @@ def test_truth_pixels_show_a_pale_head_ball(renderer: SceneRenderer, y: float) -
     assert len(truth.heads_px) >= 2
     cam = CameraModel()
     assert np.allclose(cam.ground_to_pixel(truth.heads_vehicle), truth.heads_px)
-    img = frame.image.astype(float)
-    for u, v in truth.heads_px:
-        iu, iv = round(u), round(v)
-        if 3 <= iu < 637 and 3 <= iv < 477:
-            patch = img[iv - 2:iv + 3, iu - 2:iu + 3].reshape(-1, 3).mean(axis=0)
-            assert patch[2] / patch[1] > 0.7, (u, v, patch)
+    _assert_pale_balls_at(frame.image, truth.heads_px)
 
 
 def test_in_window_flag_matches_camera_window(renderer: SceneRenderer) -> None:
@@ -164,12 +169,7 @@ def test_raised_heads_are_seen_with_parallax() -> None:
     nadir = cam.ground_to_pixel(cam.position[None, :2])[0]
     expect = nadir + (flat - nadir) * 1.0 / (1.0 - 0.15)
     assert np.allclose(t.heads_px, expect, atol=1e-6)
-    img = frame.image.astype(float)
-    for u, v in t.heads_px:
-        iu, iv = round(u), round(v)
-        if 3 <= iu < 637 and 3 <= iv < 477:
-            patch = img[iv - 2:iv + 3, iu - 2:iu + 3].reshape(-1, 3).mean(axis=0)
-            assert patch[2] / patch[1] > 0.7, (u, v, patch)
+    _assert_pale_balls_at(frame.image, t.heads_px)
 
 
 def test_visible_fraction_of_heads_cut_by_the_border(renderer: SceneRenderer) -> None:

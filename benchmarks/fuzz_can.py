@@ -39,8 +39,10 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))  # can_logs
 
 import can
+from can_logs import write_log
 
 from lettuce_harvester.can.protocol import (
     CommandFrame,
@@ -87,16 +89,7 @@ def real_logs(msgs: list[can.Message], folder: Path) -> dict[str, bytes]:
     """The session written by python-can's writers (candump text for .txt), as bytes."""
     out = {}
     for suffix in FORMATS:
-        path = folder / f"real{suffix}"
-        if suffix == ".txt":
-            path.write_text("".join(
-                f"({m.timestamp:.6f})  can0  {m.arbitration_id:03X}   [{m.dlc}]  "
-                + " ".join(f"{b:02X}" for b in m.data) + "\n" for m in msgs))
-        else:
-            with can.Logger(str(path)) as writer:
-                for m in msgs:
-                    writer.on_message_received(m)
-        out[suffix] = path.read_bytes()
+        out[suffix] = write_log(folder / f"real{suffix}", msgs).read_bytes()
     return out
 
 

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import can
+from can_logs import write_log
 
 from lettuce_harvester.can.protocol import EcuFault, EcuState, HarvesterProtocol
 from lettuce_harvester.control.commands import TrackCommand
@@ -52,14 +53,6 @@ def frames(n: int = 200) -> list[can.Message]:
         sts.timestamp, sts.channel = 1000.01 + 0.04 * k, 0
         out += [cmd, sts]
     return out
-
-
-def write_log(path: Path, msgs: list[can.Message]) -> Path:
-    """A log written by python-can's writer for the suffix."""
-    with can.Logger(str(path)) as writer:
-        for m in msgs:
-            writer.on_message_received(m)
-    return path
 
 
 def _one_error_line(err: str, path: Path) -> str:
@@ -209,13 +202,7 @@ def test_one_bad_line_is_skipped_counted_and_named(tmp_path: Path, suffix: str,
     """Issue: one bad line in a text log ended the file with no summary (exit 2). Now the line
     is skipped, named with its number, the rest is decoded, and the exit code is 1."""
     msgs = frames(50)
-    if suffix == ".txt":
-        text = "".join(f"({m.timestamp:.6f})  can0  {m.arbitration_id:03X}   [{m.dlc}]  "
-                       + " ".join(f"{b:02X}" for b in m.data) + "\n" for m in msgs)
-        path = tmp_path / "s.txt"
-        path.write_text(text)
-    else:
-        path = write_log(tmp_path / f"s{suffix}", msgs)
+    path = write_log(tmp_path / f"s{suffix}", msgs)
     lines = path.read_text().splitlines(keepends=True)
     keys = (" 120 ", "0x120", "120#", " 0120 ")
     bad = [i for i, ln in enumerate(lines) if any(k in ln for k in keys)][3]
@@ -235,13 +222,7 @@ def test_inf_timestamp_is_refused_with_its_line(tmp_path: Path, suffix: str,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     """Issue: an inf time stamp raised OverflowError (csv) or printed 'nan s' (log)."""
     msgs = frames(10)
-    path = tmp_path / f"s{suffix}"
-    if suffix == ".txt":
-        path.write_text("".join(f"({m.timestamp:.6f})  can0  {m.arbitration_id:03X}   [{m.dlc}]"
-                                "  " + " ".join(f"{b:02X}" for b in m.data) + "\n"
-                                for m in msgs))
-    else:
-        write_log(path, msgs)
+    path = write_log(tmp_path / f"s{suffix}", msgs)
     text = path.read_text()
     stamp = {".log": "1000.040000", ".asc": " 0.040000", ".csv": "1000.04,",
              ".txt": "1000.040000"}[suffix]

@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 import can
+from can_logs import write_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -121,16 +122,7 @@ def real_log(suffix: str) -> bytes:
     .txt), as bytes."""
     msgs = _session()
     with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / f"real{suffix}"
-        if suffix == ".txt":
-            path.write_text("".join(
-                f"({m.timestamp:.6f})  can0  {m.arbitration_id:03X}   [{m.dlc}]  "
-                + " ".join(f"{b:02X}" for b in m.data) + "\n" for m in msgs))
-        else:
-            with can.Logger(str(path)) as writer:
-                for m in msgs:
-                    writer.on_message_received(m)
-        return path.read_bytes()
+        return write_log(Path(d) / f"real{suffix}", msgs).read_bytes()
 
 
 @st.composite

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 import uuid
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +33,7 @@ if rclpy is not None:  # ROS imports after the skip above (present wherever rclp
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from ros_helpers import params, spin_until
     from sensor_msgs.msg import Image
     from std_msgs.msg import Bool, Empty, Int8
 
@@ -49,30 +49,6 @@ if rclpy is not None:  # ROS imports after the skip above (present wherever rclp
     from lettuce_harvester.nodes.sim_vehicle_node import SimVehicleNode
 
 F = RclpyFactory()
-
-
-def params(**values: Any) -> list[Parameter]:
-    """parameter_overrides from keyword arguments (``__`` stands for ``.``)."""
-    return [Parameter(k.replace("__", "."), value=v) for k, v in values.items()]
-
-
-@pytest.fixture(scope="class")
-def ctx() -> Any:
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool],
-               timeout_s: float) -> bool:
-    """spin_once until ``done()`` or ``timeout_s`` of wall time; the final ``done()``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return done()
 
 
 class Probe:

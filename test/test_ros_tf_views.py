@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +34,7 @@ if rclpy is not None:  # ROS imports after the skips above
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.time import Time
+    from ros_helpers import params, spin_until
     from sensor_msgs.msg import CompressedImage
     from visualization_msgs.msg import MarkerArray
 
@@ -44,27 +44,6 @@ if rclpy is not None:  # ROS imports after the skips above
     from lettuce_harvester.nodes.sim_vehicle_node import SimVehicleNode
 
 F = RclpyFactory() if rclpy is not None else None
-
-
-def params(**values: Any) -> list[Any]:
-    return [Parameter(k.replace("__", "."), value=v) for k, v in values.items()]
-
-
-@pytest.fixture(scope="class")
-def ctx() -> Any:
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return done()
 
 
 def _ns() -> str:

@@ -82,6 +82,17 @@ exposures, shadows, noise levels) and rounded. Balls score about 1.35, leaves ab
 The default of the parameter ``detector.ball_score_weights`` (``detect-fit`` refits them)."""
 
 
+def work_copy(image: np.ndarray, work_width_px: int) -> tuple[np.ndarray, float, float]:
+    """The detector's working copy of an image: downscaled to ``work_width_px`` (INTER_AREA,
+    aspect kept, never upscaled), and the input px per work px along x and y."""
+    h, w = image.shape[:2]
+    scale = min(1.0, work_width_px / w)
+    sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
+    small = image if (sw, sh) == (w, h) else cv2.resize(image, (sw, sh),
+                                                        interpolation=cv2.INTER_AREA)
+    return small, w / sw, h / sh
+
+
 def ball_features(small: np.ndarray,
                   planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -408,12 +419,7 @@ class LettuceDetector:
             return now
 
         t = lap("validate", t0)
-        h, w = bgr.shape[:2]
-        scale = min(1.0, p.work_width_px / w)
-        sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
-        small = bgr if (sw, sh) == (w, h) else cv2.resize(bgr, (sw, sh),
-                                                          interpolation=cv2.INTER_AREA)
-        sx, sy = w / sw, h / sh
+        small, sx, sy = work_copy(bgr, p.work_width_px)
         t = lap("resize", t)
         reason, detail = self._exposure_problem(small)
         if reason:

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..params import ParamError, build, to_flat
 from .camera_model import CameraModel
-from .detector import DetectorParams, ball_features
+from .detector import DetectorParams, ball_features, work_copy
 from .evaluation import Summary, score_image
 from .illumination import normalise_illumination
 from .image_setup import DetectorSetup
@@ -78,13 +78,8 @@ def _work_image(s: Sample, params: DetectorParams) -> tuple[np.ndarray, float]:
     illumination as the detector does (``detector.normalise_illumination``, same window: 4
     largest ball radii at the image centre's scale), and its scale factor (input px per work
     px)."""
-    image = s.image
-    h, w = image.shape[:2]
-    scale = min(1.0, params.work_width_px / w)
-    sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
-    small = image if (sw, sh) == (w, h) else cv2.resize(image, (sw, sh),
-                                                        interpolation=cv2.INTER_AREA)
-    k = w / sw
+    small, k, _ = work_copy(s.image, params.work_width_px)
+    h, w = s.image.shape[:2]
     if params.normalise_illumination:
         centre = np.array([[0.5 * (w - 1), 0.5 * (h - 1)]])
         gsd = float(s.setup.metres_per_pixel(centre, params.head_height_m)[0]) * k

@@ -232,9 +232,9 @@ class CameraModel:
         The geometric mean of the ground lengths of one-pixel steps along u and v.
         """
         p = np.asarray(uv, dtype=float).reshape(-1, 2)
-        g0 = self.pixel_to_ground(p, plane_z)
-        gu = self.pixel_to_ground(p + (1.0, 0.0), plane_z)
-        gv = self.pixel_to_ground(p + (0.0, 1.0), plane_z)
+        n = len(p)
+        g = self.pixel_to_ground(np.concatenate((p, p + (1.0, 0.0), p + (0.0, 1.0))), plane_z)
+        g0, gu, gv = g[:n], g[n:2 * n], g[2 * n:]
         return np.sqrt(np.linalg.norm(gu - g0, axis=1) * np.linalg.norm(gv - g0, axis=1))
 
     def footprint(self, plane_z: float = 0.0) -> np.ndarray:

@@ -59,13 +59,13 @@ from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illuminatio
 from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
 from .pixel_scale import PixelScale
 from .segmentation import (
+    Planes,
     disk,
     excess_green,
     fill_holes,
     green_minimum_mask,
     local_contrast,
     open_close,
-    split_float,
     threshold_clamped,
 )
 
@@ -93,24 +93,20 @@ def work_copy(image: np.ndarray, work_width_px: int) -> tuple[np.ndarray, float,
     return small, w / sw, h / sh
 
 
-def ball_features(small: np.ndarray,
-                  planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+def ball_features(small: np.ndarray, planes: Planes | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Two of the ball score's per-pixel features of a BGR uint8 image (float32): saturation
     (max - min) / (max + 8) and texture ln(5x5 local contrast + 0.01). ``planes``: the
-    image's (b, g, r) float32 planes if already split."""
-    b, g, r = planes if planes is not None else split_float(small)
-    hi = cv2.max(cv2.max(b, g), r)
-    lo = cv2.min(cv2.min(b, g), r)
-    sat = cv2.divide(hi - lo, hi + np.float32(8.0))
-    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    image's ``Planes`` if made already."""
+    p = planes if planes is not None else Planes.of(small)
+    sat = cv2.divide(p.hi - p.lo, p.hi + np.float32(8.0))
+    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
     return sat, cv2.log(local_contrast(gray, 2) + np.float32(0.01))
 
 
 def ball_score(small: np.ndarray, pale: np.ndarray,
                weights: tuple[float, float, float] | list[float] = BALL_SCORE_WEIGHTS,
-               planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-               ) -> np.ndarray:
+               planes: Planes | None = None) -> np.ndarray:
     """Per-pixel head-ball score of a BGR uint8 image, given ``pale`` = r / (g + 8) (float32):
     paler (higher r/g), less saturated and smoother (low 5x5 local contrast) score higher.
     ``weights``: of r/g, saturation and ln(local contrast + 0.01); ``planes`` as in
@@ -118,6 +114,16 @@ def ball_score(small: np.ndarray, pale: np.ndarray,
     sat, texture = ball_features(small, planes)
     wp, ws, wt = (float(w) for w in weights)
     return cv2.addWeighted(cv2.addWeighted(pale, wp, sat, ws, 0.0), 1.0, texture, wt, 0.0)
+
+
+_RING_COS = np.cos(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
+_RING_SIN = np.sin(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
+"""The 32 directions of ``LettuceDetector._ring_fraction``'s circle."""
+
+
+def _u8(mask: np.ndarray) -> np.ndarray:
+    """A bool mask as the uint8 0/255 mask OpenCV's morphology takes (no copy of the bools)."""
+    return mask.view(np.uint8) * np.uint8(255)
 
 
 @dataclass(frozen=True)
@@ -434,13 +440,14 @@ class LettuceDetector:
             small = normalise_illumination(small, 4.0 * ball_r_max)
             t = lap("illumination", t)
 
-        veg = self._vegetation(small)
+        planes = Planes.of(small)
+        veg = self._vegetation(small, planes)
         cover = float(np.count_nonzero(veg)) / veg.size
         counts["vegetation_px"] = int(np.count_nonzero(veg))
         t = lap("vegetation", t)
 
         around = REFERENCE_LEVEL if p.normalise_illumination else None
-        balls = self._ball_mask(small, veg, ball_r_min, around)
+        balls = self._ball_mask(small, veg, ball_r_min, around, planes)
         t = lap("ball_mask", t)
 
         blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
@@ -485,25 +492,25 @@ class LettuceDetector:
         g = self.camera.metres_per_pixel(uv, self.params.head_height_m) * math.sqrt(sx * sy)
         return np.where(np.isfinite(g) & (g > 0), g, self._gsd_centre * sx)
 
-    def _vegetation(self, small: np.ndarray) -> np.ndarray:
+    def _vegetation(self, small: np.ndarray, planes: Planes | None = None) -> np.ndarray:
         p = self.params
-        exg = excess_green(small)
+        exg = excess_green(small, planes=planes)
         thr = threshold_clamped(exg, -0.5, 1.0, p.vegetation_threshold_min,
                                 p.vegetation_threshold_max)
-        mask = np.where(exg > thr, np.uint8(255), np.uint8(0))
+        plant = exg > thr
         if p.anthocyanin_threshold < 1.0:  # red and purple leaves are plants too
-            mask[green_minimum_mask(small, p.anthocyanin_threshold)] = 255
-        return open_close(mask, 1, 1)
+            plant |= green_minimum_mask(small, p.anthocyanin_threshold, planes=planes)
+        return open_close(_u8(plant), 1, 1)
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
-                   around: float | None = None) -> np.ndarray:
+                   around: float | None = None, planes: Planes | None = None) -> np.ndarray:
         """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
         between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
         core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
         """
         p = self.params
-        b, g, r = split_float(small)
-        pale = cv2.divide(r, g + np.float32(8.0))
+        planes = planes if planes is not None else Planes.of(small)
+        pale = cv2.divide(planes.r, planes.g + np.float32(8.0))
         # plants with the holes their wrapper leaves enclose (balls that are too pale or
         # saturated to pass as vegetation), gaps up to ~1.6 r_min closed first
         side = 2 * max(1, round(0.8 * r_min_px)) + 1
@@ -515,19 +522,18 @@ class LettuceDetector:
         # ball colour: between dark leaf and soil in r/g, greener than blue; or, enclosed by
         # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
         colour_ok = (((pale > np.float32(p.pale_ratio_min))
-                      & (pale < np.float32(p.pale_ratio_max)) & (g > b))
-                     | (inside & neutral_bright(small, 4.0 * r_min_px, around, (b, g, r))))
-        score = ball_score(small, pale, p.ball_score_weights, (b, g, r))
+                      & (pale < np.float32(p.pale_ratio_max)) & (planes.g8 > planes.b8))
+                     | (inside & neutral_bright(small, 4.0 * r_min_px, around, planes)))
+        score = ball_score(small, pale, p.ball_score_weights, planes)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
-        mask = np.where(core, np.uint8(255), np.uint8(0))
+        mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
         # hysteresis: grow the core into weaker ball pixels (a ball half in shadow or half
         # saturated scores unevenly), at most grow_px pixels, then cut thin leaks again
-        weak = np.where((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside,
-                        np.uint8(255), np.uint8(0))
+        weak = _u8((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside)
         cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         for _ in range(max(1, round(0.6 * r_min_px))):
             mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
@@ -686,9 +692,8 @@ class LettuceDetector:
     def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
         """Vegetation fraction on a circle of radius 1.3 r around (cu, cv_), work-scale px;
         points outside the image are ignored."""
-        a = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
-        us = np.round(cu + 1.3 * r * np.cos(a)).astype(int)
-        vs = np.round(cv_ + 1.3 * r * np.sin(a)).astype(int)
+        us = np.round(cu + 1.3 * r * _RING_COS).astype(int)
+        vs = np.round(cv_ + 1.3 * r * _RING_SIN).astype(int)
         hh, ww = veg.shape
         ok = (us >= 0) & (us < ww) & (vs >= 0) & (vs < hh)
         if not ok.any():

@@ -40,7 +40,7 @@ from .evaluation import Summary, score_image
 from .illumination import normalise_illumination
 from .image_setup import DetectorSetup
 from .labels import LabelPoint
-from .segmentation import excess_green, split_float
+from .segmentation import Planes, excess_green
 
 
 @dataclass(frozen=True)
@@ -91,8 +91,8 @@ def _work_image(s: Sample, params: DetectorParams) -> tuple[np.ndarray, float]:
 
 def _features(small: np.ndarray) -> np.ndarray:
     """The ball score's three features per pixel (h, w, 3): r/g, saturation, texture."""
-    planes = split_float(small)
-    pale = cv2.divide(planes[2], planes[1] + np.float32(8.0))
+    planes = Planes.of(small)
+    pale = cv2.divide(planes.r, planes.g + np.float32(8.0))
     return np.dstack((pale, *ball_features(small, planes)))
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .segmentation import Planes
+
 NEUTRAL_SATURATION = 0.15
 """Chroma (max - min) / max below which a pixel is neutral: white, grey or clipped. Soil,
 straw, stones and every leaf have more (>= 0.2 in daylight); a blanched, whitish head ball or
@@ -18,17 +20,15 @@ one clipped to white by over-exposure has less."""
 
 
 def neutral_bright(small: np.ndarray, scale_px: float, around: float | None = None,
-                   planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                   ) -> np.ndarray:
+                   planes: Planes | None = None) -> np.ndarray:
     """Pixels (bool, work scale) that are neutral (chroma below NEUTRAL_SATURATION) and
     brighter than the mean brightness around them (box of side ``scale_px``, px; or the
     level ``around`` 0..255 when the image is already normalised to it): a whitish or clipped
     head ball is the brightest thing in its neighbourhood and has no hue, so the test holds
     at any exposure and in shade (both scale the pixel and its surroundings). ``planes``:
-    the image's (b, g, r) float32 planes if already split."""
-    b, g, r = planes if planes is not None else (p.astype(np.float32) for p in cv2.split(small))
-    hi = cv2.max(cv2.max(b, g), r)
-    lo = cv2.min(cv2.min(b, g), r)
+    the image's ``Planes`` if made already."""
+    p = planes if planes is not None else Planes.of(small)
+    hi, lo = p.hi, p.lo
     # chroma < NEUTRAL_SATURATION, i.e. (hi - lo) < s (hi + 8), without a division
     s = NEUTRAL_SATURATION
     neutral = cv2.addWeighted(cv2.subtract(hi, lo), 1.0, hi, -s, -8.0 * s) < 0

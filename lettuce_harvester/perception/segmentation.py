@@ -7,6 +7,8 @@ clipped to its range *before* any cast to uint8. Images are BGR uint8 (OpenCV or
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import cv2
 import numpy as np
 
@@ -17,27 +19,67 @@ def split_float(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return b.astype(np.float32), g.astype(np.float32), r.astype(np.float32)
 
 
+class Planes:
+    """The per-pixel colour planes every cue of one BGR uint8 image is computed from, made at
+    most once per frame: the channels as uint8 (``b8``, ``g8``, ``r8``) and, on first use, as
+    float32 (``b``, ``g``, ``r``, intensity units 0..255), their sum ``total`` and their
+    largest and smallest value ``hi``, ``lo``. Sums, maxima and minima of integers are exact,
+    so a cue computed from these equals the same cue computed from the image."""
+
+    def __init__(self, image_bgr: np.ndarray) -> None:
+        self.b8, self.g8, self.r8 = cv2.split(image_bgr)
+
+    @classmethod
+    def of(cls, image_bgr: np.ndarray) -> Planes:
+        return cls(image_bgr)
+
+    @cached_property
+    def b(self) -> np.ndarray:
+        return self.b8.astype(np.float32)
+
+    @cached_property
+    def g(self) -> np.ndarray:
+        return self.g8.astype(np.float32)
+
+    @cached_property
+    def r(self) -> np.ndarray:
+        return self.r8.astype(np.float32)
+
+    @cached_property
+    def total(self) -> np.ndarray:
+        s16 = cv2.add(cv2.add(self.b8, self.g8, dtype=cv2.CV_16U), self.r8, dtype=cv2.CV_16U)
+        return s16.astype(np.float32)
+
+    @cached_property
+    def hi(self) -> np.ndarray:
+        return cv2.max(cv2.max(self.b8, self.g8), self.r8).astype(np.float32)
+
+    @cached_property
+    def lo(self) -> np.ndarray:
+        return cv2.min(cv2.min(self.b8, self.g8), self.r8).astype(np.float32)
+
+
 def excess_green(image_bgr: np.ndarray, normalized: bool = True,
-                 dark_offset: float = 24.0) -> np.ndarray:
+                 dark_offset: float = 24.0, planes: Planes | None = None) -> np.ndarray:
     """Excess green per pixel, float32.
 
     ``normalized=False``: ExG = 2g - r - b in [-510, 510] (intensity units).
     ``normalized=True``: (2g - r - b) / (r + g + b + dark_offset), about [-1, 2]; dividing by
     the brightness makes it independent of exposure, and ``dark_offset`` (intensity units)
-    damps the noise of near-black pixels.
+    damps the noise of near-black pixels. ``planes``: the image's ``Planes`` if made already.
     """
-    f = image_bgr.astype(np.float32)
-    exg = cv2.transform(f, np.array([[-1.0, 2.0, -1.0]], np.float32))
+    p = planes if planes is not None else Planes.of(image_bgr)
+    # 2g - r - b = 3g - total, exact in float32 (integers)
+    exg = cv2.addWeighted(p.g, 3.0, p.total, -1.0, 0.0)
     if not normalized:
         return exg
-    total = cv2.transform(f, np.array([[1.0, 1.0, 1.0, dark_offset]], np.float32))
-    return cv2.divide(exg, total)
+    return cv2.divide(exg, p.total + np.float32(dark_offset))
 
 
 def to_uint8(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Map float ``values`` linearly from [lo, hi] to [0, 255], clipping *before* the cast."""
     scaled = (values - np.float32(lo)) * np.float32(255.0 / (hi - lo))
-    return np.clip(scaled, 0.0, 255.0).astype(np.uint8)
+    return np.clip(scaled, 0.0, 255.0, out=scaled).astype(np.uint8)
 
 
 def otsu_level(values_u8: np.ndarray, mask: np.ndarray | None = None) -> int:
@@ -45,22 +87,25 @@ def otsu_level(values_u8: np.ndarray, mask: np.ndarray | None = None) -> int:
 
     Returns 0 when there are fewer than two distinct values.
     """
-    data = values_u8 if mask is None else values_u8[mask.astype(bool)]
-    if data.size == 0:
-        return 0
-    hist = np.bincount(data.reshape(-1), minlength=256).astype(np.float64)
+    m = None if mask is None else mask.astype(bool, copy=False).view(np.uint8)
+    hist = cv2.calcHist([np.ascontiguousarray(values_u8)], [0], m, [256], [0, 256])
+    hist = hist.reshape(-1).astype(np.float64)
     total = hist.sum()
-    levels = np.arange(256, dtype=np.float64)
+    if total == 0:
+        return 0
     w0 = np.cumsum(hist)
-    m0 = np.cumsum(hist * levels)
-    w1 = total - w0
-    mean_all = m0[-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = (mean_all * w0 - m0 * total) ** 2 / (w0 * w1)
-    between[~np.isfinite(between)] = -1.0
+    m0 = np.cumsum(hist * _LEVELS)
+    den = w0 * (total - w0)
+    valid = den > 0.0  # both classes non-empty
+    if not valid.any():
+        return 0
+    between = np.where(valid, (m0[-1] * w0 - m0 * total) ** 2 / np.where(valid, den, 1.0), -1.0)
     if between.max() <= 0.0:
         return 0
     return int(np.argmax(between))
+
+
+_LEVELS = np.arange(256, dtype=np.float64)
 
 
 def threshold_clamped(values: np.ndarray, lo: float, hi: float, t_min: float, t_max: float,
@@ -111,16 +156,17 @@ def vegetation_mask(image_bgr: np.ndarray, t_min: float = 0.06, t_max: float = 0
 
 def local_contrast(gray: np.ndarray, radius_px: int) -> np.ndarray:
     """Local standard deviation divided by local mean (unitless) in a square window of
-    side 2*radius_px+1 pixels: low on smooth surfaces, high on textured leaves."""
+    side 2*radius_px+1 pixels: low on smooth surfaces, high on textured leaves. ``gray``:
+    uint8 (box sums in integers, exact) or float32."""
     k = (2 * radius_px + 1, 2 * radius_px + 1)
-    mean = cv2.blur(gray, k)
-    mean_sq = cv2.blur(gray * gray, k)
-    var = np.maximum(mean_sq - mean * mean, 0.0)
-    return np.sqrt(var) / (mean + np.float32(8.0))
+    mean = cv2.boxFilter(gray, cv2.CV_32F, k)
+    mean_sq = cv2.sqrBoxFilter(gray, cv2.CV_32F, k)
+    var = cv2.max(cv2.subtract(mean_sq, cv2.multiply(mean, mean)), 0.0)
+    return cv2.divide(cv2.sqrt(var), mean + np.float32(8.0))
 
 
 def green_minimum_mask(image_bgr: np.ndarray, threshold: float,
-                       dark_offset: float = 24.0) -> np.ndarray:
+                       dark_offset: float = 24.0, planes: Planes | None = None) -> np.ndarray:
     """Red/purple leaf pixels (bool): (min(r, b) - g) / (r + g + b + ``dark_offset``) above
     ``threshold`` (unitless), so green is the smallest channel by a margin.
 
@@ -128,8 +174,12 @@ def green_minimum_mask(image_bgr: np.ndarray, threshold: float,
     more than green; soil, straw and stones reflect more with longer wavelength (b < g < r),
     and green leaves reflect green most: for both the index is <= 0. Like normalized ExG it
     is a ratio, independent of exposure. Only the few pixels where green is the smallest
-    channel at all are evaluated in float.
+    channel at all are evaluated in float. ``planes``: the image's ``Planes`` if made already
+    (then every pixel is evaluated from them, with the same result).
     """
+    if planes is not None:  # min(r, b) - g > threshold * (total + offset), exact integers
+        excess = cv2.subtract(cv2.min(planes.r8, planes.b8), planes.g8)  # saturates at 0
+        return excess > np.float32(threshold) * (planes.total + np.float32(dark_offset))
     b, g, r = cv2.split(image_bgr)
     excess = cv2.subtract(cv2.min(r, b), g)  # uint8, saturates at 0
     out = np.zeros(excess.shape, bool)

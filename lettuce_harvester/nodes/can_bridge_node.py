@@ -114,7 +114,8 @@ class CanBridgeNode(LifecycleNode):
         # BridgeCore.configure turns any exception into False with the reason in last_error:
         # an exception escaping here would be swallowed by rclpy (ERROR, nothing logged).
         if not self.core.configure(mono_s()):
-            self.get_logger().error(self.core.last_error)
+            # autostart retries once a second while the bus is missing: one line per 10 s
+            self.get_logger().error(self.core.last_error, throttle_duration_sec=10.0)
             return TransitionCallbackReturn.FAILURE
         bus = self.core.config.bridge.bus
         self.get_logger().info(f"CAN bus {bus.interface}:{bus.channel} open, sending STOP")

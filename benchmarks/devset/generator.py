@@ -230,10 +230,10 @@ class _View:
         p = self.project(xy, z)
         if not np.all(np.isfinite(p)):
             return None
-        x0 = max(0, int(math.floor(p[:, 0].min())) - pad)
-        y0 = max(0, int(math.floor(p[:, 1].min())) - pad)
-        x1 = min(self.w, int(math.ceil(p[:, 0].max())) + pad + 1)
-        y1 = min(self.h, int(math.ceil(p[:, 1].max())) + pad + 1)
+        x0 = max(0, math.floor(p[:, 0].min()) - pad)
+        y0 = max(0, math.floor(p[:, 1].min()) - pad)
+        x1 = min(self.w, math.ceil(p[:, 0].max()) + pad + 1)
+        y1 = min(self.h, math.ceil(p[:, 1].max()) + pad + 1)
         if x1 <= x0 or y1 <= y0:
             return None
         return x0, y0, x1, y1
@@ -478,13 +478,13 @@ def _make_plant(scene: Scene, rng: np.random.Generator, x: float, y: float, row:
                            else rng.uniform(0.1, 0.4), float(rng.uniform(0.4, 0.9))))
     wrappers: list[_Leaf] = []
     if young:   # the heart: a few small, pale, upright leaves
-        for i in range(int(rng.integers(3, 6))):
+        for _ in range(int(rng.integers(3, 6))):
             ang = rng.uniform(0, 2 * math.pi)
             length = rad * rng.uniform(0.18, 0.32)
             wrappers.append(leaf(ang, 0.0, length, length * rng.uniform(0.4, 0.6),
                                  float(ball_z), rng.uniform(0.5, 0.85), 0.4))
     else:       # leaves curled up over the ball's edge, their tips on the ball
-        for i in range(int(rng.integers(2, 6))):
+        for _ in range(int(rng.integers(2, 6))):
             ang = rng.uniform(0, 2 * math.pi)
             r_out = ball_r * rng.uniform(1.15, 1.45)
             tip = ball_r * rng.uniform(0.55, 0.85)
@@ -525,7 +525,7 @@ def _plants(scene: Scene, rng: np.random.Generator, region: tuple[float, float, 
 
 @dataclass
 class _Light:
-    l: np.ndarray        # unit vector towards the sun
+    sun_dir: np.ndarray  # unit vector towards the sun
     sun_rgb: np.ndarray  # linear irradiance of the sun (normal incidence)
     sky_rgb: np.ndarray  # linear sky irradiance on a horizontal surface
 
@@ -543,17 +543,22 @@ def _light(scene: Scene) -> _Light:
                   (scene.sky * sky_col).astype(np.float32))
 
 
+def _dot(v: np.ndarray, nx: np.ndarray, ny: np.ndarray, nz: np.ndarray) -> np.ndarray:
+    """Per-pixel dot product of the vector ``v`` (3,) with normals (nx, ny, nz)."""
+    return nx * v[0] + ny * v[1] + nz * v[2]
+
+
 def _shade(albedo: np.ndarray, nx: np.ndarray, ny: np.ndarray, nz: np.ndarray,
            vis: np.ndarray, ao: np.ndarray | float, light: _Light,
            spec: tuple[float, float] = (0.0, 1.0), view: np.ndarray | None = None
            ) -> np.ndarray:
     """Lambert sun + hemispherical sky + Blinn-Phong specular; arrays (h, w) and (h, w, 3)."""
-    ndl = np.maximum(0.0, nx * light.l[0] + ny * light.l[1] + nz * light.l[2]) * vis
+    ndl = np.maximum(0.0, _dot(light.sun_dir, nx, ny, nz)) * vis
     sky = (0.55 + 0.45 * nz) * ao
     rad = albedo * (ndl[..., None] * light.sun_rgb + sky[..., None] * light.sky_rgb)
     ks, shin = spec
     if ks > 0 and view is not None:
-        hv = light.l + view
+        hv = light.sun_dir + view
         hv = hv / np.linalg.norm(hv)
         ndh = np.maximum(0.0, nx * hv[0] + ny * hv[1] + nz * hv[2])
         sp = ks * np.power(ndh, shin) * vis * (ndl > 0)
@@ -827,10 +832,10 @@ def _soil(scene: Scene, rng: np.random.Generator, region: tuple[float, float, fl
     nrm = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
     nx, ny, nz = -sx * nrm, -sy * nrm, nrm
     vis = np.ones((hc, wc), np.float32)
-    lxy = math.hypot(light.l[0], light.l[1])
+    lxy = math.hypot(light.sun_dir[0], light.sun_dir[1])
     if lxy > 1e-3 and scene.sun > 0.05:
-        tan_el = light.l[2] / lxy
-        ux, uy = light.l[0] / lxy, light.l[1] / lxy
+        tan_el = light.sun_dir[2] / lxy
+        ux, uy = light.sun_dir[0] / lxy, light.sun_dir[1] / lxy
         for step in (2, 4, 7, 11, 16, 24, 34):
             dxp, dyp = ux * step, -uy * step
             shifted = cv2.warpAffine(height, np.float32([[1, 0, -dxp], [0, 1, -dyp]]),
@@ -839,7 +844,7 @@ def _soil(scene: Scene, rng: np.random.Generator, region: tuple[float, float, fl
                                            0.0, 1.0).astype(np.float32))
         vis = cv2.GaussianBlur(vis, (0, 0), 1.0)
     ao = np.clip(1.0 - 60.0 * (cv2.GaussianBlur(height, (0, 0), 6.0) - height), 0.6, 1.0)
-    ndl = np.maximum(0.0, nx * light.l[0] + ny * light.l[1] + nz * light.l[2]) * vis
+    ndl = np.maximum(0.0, _dot(light.sun_dir, nx, ny, nz)) * vis
     sun_part = alb * ndl[..., None] * light.sun_rgb
     sky_part = alb * ((0.55 + 0.45 * nz) * ao)[..., None] * light.sky_rgb
     aff = np.float32([[1 / res, 0, -x0 / res], [0, -1 / res, y1 / res]])
@@ -877,8 +882,9 @@ def _weeds(scene: Scene, rng: np.random.Generator, region: tuple[float, float, f
         else:
             w = wd * np.sin(np.pi * s) ** 0.8
         ca, sa = math.cos(ang), math.sin(ang)
-        left = [(px_ + a * ca - b * sa, py_ + a * sa + b * ca) for a, b in zip(s * ln, w)]
-        right = [(px_ + a * ca + b * sa, py_ + a * sa - b * ca) for a, b in zip(s * ln, w)]
+        pairs = list(zip(s * ln, w, strict=True))
+        left = [(px_ + a * ca - b * sa, py_ + a * sa + b * ca) for a, b in pairs]
+        right = [(px_ + a * ca + b * sa, py_ + a * sa - b * ca) for a, b in pairs]
         return left + right[::-1]
 
     kinds = ("grass", "cotyledon", "rosette", "trefoil", "purslane", "goosefoot")
@@ -920,7 +926,7 @@ def _weeds(scene: Scene, rng: np.random.Generator, region: tuple[float, float, f
         elif kind == "purslane":
             stem = _srgb_to_lin(np.array([130, 64, 54]))
             col = _srgb_to_lin(np.clip(np.array([92, 118, 50]) * g, 0, 255))
-            for k in range(int(rng.integers(3, 7))):
+            for _ in range(int(rng.integers(3, 7))):
                 a, ln = rng.uniform(0, 2 * np.pi), rng.uniform(0.03, 0.08)
                 poly(blade(wx, wy, a, ln, 0.0015, "grass"), stem, 0.006)
                 for t in np.linspace(0.3, 1.0, 4):
@@ -928,7 +934,7 @@ def _weeds(scene: Scene, rng: np.random.Generator, region: tuple[float, float, f
                                a + rng.normal(0, 0.9), 0.01, 0.004, "oval"), col, 0.008)
         else:   # goosefoot: mealy, pale grey-green diamonds
             col = _srgb_to_lin(np.clip(np.array([128, 158, 108]) * g, 0, 255))
-            for k in range(int(rng.integers(4, 9))):
+            for _ in range(int(rng.integers(4, 9))):
                 ln = rng.uniform(0.015, 0.045)
                 poly(blade(wx, wy, rng.uniform(0, 2 * np.pi), ln, ln * 0.4, "oval"), col, 0.015)
     del res
@@ -947,9 +953,9 @@ def _shadow_masks(scene: Scene, plants: list[_Plant], view: _View, light: _Light
     leaf = np.zeros((h, w), np.float32)
     cover = np.zeros((h, w), np.float32)
     machine = np.zeros((h, w), np.float32)
-    lxy = math.hypot(light.l[0], light.l[1])
-    cot = lxy / max(1e-3, light.l[2])
-    ux, uy = (-light.l[0] / lxy, -light.l[1] / lxy) if lxy > 1e-6 else (0.0, 0.0)
+    lxy = math.hypot(light.sun_dir[0], light.sun_dir[1])
+    cot = lxy / max(1e-3, light.sun_dir[2])
+    ux, uy = (-light.sun_dir[0] / lxy, -light.sun_dir[1] / lxy) if lxy > 1e-6 else (0.0, 0.0)
     th = np.linspace(0, 2 * np.pi, 40, endpoint=False)
 
     def fill(mask: np.ndarray, pts_g: np.ndarray, zr: float) -> None:
@@ -1153,7 +1159,7 @@ def draw_truth(image: np.ndarray, heads: list[TruthHead]) -> np.ndarray:
     out = image.copy()
     for t in heads:
         col = (0, 230, 255) if t.visible_fraction >= 0.5 else (160, 160, 160)
-        c = (int(round(t.u)), int(round(t.v)))
-        cv2.circle(out, c, max(2, int(round(t.ball_radius_px))), col, 1, cv2.LINE_AA)
+        c = (round(t.u), round(t.v))
+        cv2.circle(out, c, max(2, round(t.ball_radius_px)), col, 1, cv2.LINE_AA)
         cv2.drawMarker(out, c, col, cv2.MARKER_CROSS, 10, 1)
     return out

@@ -48,6 +48,8 @@ camera_node:
       border_margin_px: 2
       border_min_visible: 0.5
       rosette_fallback: true
+      young_head_diameter_min_m: 0.10
+      plant_overlap_max: 0.2
       rosette_max_cover: 0.3
       min_confidence: 0.3
       head_height_m: 0.0   # m above the ground (growth stage); see the README's Limits

@@ -164,9 +164,10 @@ def baby_cos() -> tuple[list, list]:
 
 def test_fitted_beats_defaults_on_held_back_photos(baby_cos: tuple[list, list]) -> None:
     """The target: fitted on 5 photos with point labels (no diameters), the detector's F1
-    on 10 other photos of the same variety beats the defaults' by more than 0.2 (measured:
-    0.61 -> 0.98 with the detector of issue 11; 0.60 -> 0.92 before it) and its recall
-    doubles; the fit itself never scores below its start."""
+    on 10 other photos of the same variety beats the defaults' and removes at least half of
+    their shortfall from 1 (measured: 0.92 -> 0.98 since the defaults report young, ball-less
+    heads; 0.61 -> 0.98 before; 0.60 -> 0.92 before issue 11); the fit itself never scores
+    below its start."""
     fit_photos, held = baby_cos
     setup = setup_for(CameraModel(), 640, 480)
     t0 = time.perf_counter()
@@ -176,8 +177,9 @@ def test_fitted_beats_defaults_on_held_back_photos(baby_cos: tuple[list, list]) 
     default = evaluate(_samples(held, setup), DetectorParams())
     fitted = evaluate(_samples(held, setup), res.params)
     assert default.labelled == fitted.labelled >= 80
-    assert fitted.f1 > default.f1 + 0.2, (default.f1, fitted.f1, res.steps)
-    assert fitted.recall > 1.8 * default.recall and fitted.precision > 0.9
+    assert fitted.f1 > default.f1, (default.f1, fitted.f1, res.steps)
+    assert 1.0 - fitted.f1 <= 0.5 * (1.0 - default.f1), (default.f1, fitted.f1, res.steps)
+    assert fitted.recall >= default.recall and fitted.precision > 0.9
     print(f"fit {seconds:.1f} s, {res.evaluations} evaluations; held-back F1 "
           f"{default.f1:.3f} -> {fitted.f1:.3f}")
 

@@ -21,6 +21,7 @@ from lettuce_harvester.perception.detector import (
     Head,
     LettuceDetector,
     load_camera_config,
+    one_head_per_plant,
 )
 from lettuce_harvester.perception.segmentation import excess_green, to_uint8, vegetation_mask
 from lettuce_harvester.sim.camera_render import RenderConditions, RenderedFrame, SceneRenderer
@@ -99,13 +100,31 @@ def _disc_image(centres: list[tuple[int, int]], radius: int) -> np.ndarray:
     return img
 
 
-def test_touching_balls_are_split() -> None:
-    """Two pale balls that touch (one blob) are split into two heads at their centres."""
-    img = _disc_image([(270, 240), (370, 240)], 52)
+def test_balls_joined_into_one_blob_are_split() -> None:
+    """Two pale balls joined into one blob (a pale bridge between them, as leaves of the same
+    colour would) are split into two heads at their centres."""
+    img = _disc_image([(270, 240), (370, 240)], 42)
+    cv2.rectangle(img, (270, 230), (370, 250), (120, 212, 180), -1)
     heads = LettuceDetector().detect(img).heads
     us = sorted(h.u for h in heads)
     assert len(us) == 2
     assert us[0] == pytest.approx(270, abs=3) and us[1] == pytest.approx(370, abs=3)
+
+
+def test_one_head_per_plant_keeps_the_larger_ball_of_a_plant() -> None:
+    """Two heads' plants (radius >= ball radius / ball_fraction_max) overlap by at most
+    plant_overlap_max of their radii sum: a smaller candidate nearer to a larger ball than
+    that is on the larger head's leaves and dropped; candidates as far apart as two plants
+    are both kept; overlap 1 keeps everything."""
+    big, patch = (100.0, 100.0, 30.0), (100.0, 175.0, 10.0)
+    # with ball_fraction_max 0.7 and overlap 0.2 the limit is 0.8 / 0.7 (r_i + r_j) = 45.7 px
+    assert one_head_per_plant([big, patch], 0.7, 0.2) == [0, 1]  # 75 px: two plants
+    near = (100.0, 140.0, 10.0)  # 40 px from the big ball's centre: on its leaves
+    assert one_head_per_plant([near, big], 0.7, 0.2) == [1]
+    assert one_head_per_plant([near, big], 0.7, 1.0) == [0, 1]
+    # the larger one is kept whatever the order; a third, far one is untouched
+    far = (400.0, 100.0, 12.0)
+    assert one_head_per_plant([big, near, far], 0.7, 0.2) == [0, 2]
 
 
 def test_small_pale_blobs_and_thin_lines_are_not_heads() -> None:

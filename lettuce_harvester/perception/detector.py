@@ -126,6 +126,23 @@ def _u8(mask: np.ndarray) -> np.ndarray:
     return mask.view(np.uint8) * np.uint8(255)
 
 
+def one_head_per_plant(balls: list[tuple[float, float, float]], ball_fraction_max: float,
+                       overlap_max: float) -> list[int]:
+    """Indices (ascending) of the ball candidates (u, v, radius; px) that are heads of their own
+    plant. Two real heads' plants, each of radius >= ball radius / ``ball_fraction_max``,
+    overlap by at most ``overlap_max`` of the sum of their radii, so two centres nearer than
+    (1 - overlap_max) (r_i + r_j) / ball_fraction_max are on one plant, whose ball is the
+    larger: the smaller pale patch is a wrapper leaf (or a piece of the same ball)."""
+    factor = (1.0 - overlap_max) / ball_fraction_max
+    kept: list[int] = []
+    for k in sorted(range(len(balls)), key=lambda i: -balls[i][2]):
+        u, v, r = balls[k]
+        if all(math.hypot(u - balls[j][0], v - balls[j][1]) >= factor * (r + balls[j][2])
+               for j in kept):
+            kept.append(k)
+    return sorted(kept)
+
+
 @dataclass(frozen=True)
 class DetectorParams:
     """Thresholds of the head detector (units in each description)."""
@@ -168,6 +185,11 @@ class DetectorParams:
     max_elongation: float = param(1.45, "largest major/minor axis ratio of a ball", 1.0, 10.0)
     min_leaf_ring: float = param(0.6, "smallest vegetation fraction in the ring around a ball",
                                  0.0, 1.0)
+    plant_overlap_max: float = param(0.2, "one head per plant: two heads' plants (radius = "
+                                     "ball radius / ball_fraction_max at most) overlap by at "
+                                     "most this share of the sum of their radii, so a ball "
+                                     "candidate nearer to a larger one lies on that head's "
+                                     "wrapper leaves and is dropped; 1 = off", 0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
     border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
@@ -176,6 +198,10 @@ class DetectorParams:
                                       "the image; 1 = never", 0.5, 1.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
+    young_head_diameter_min_m: float = param(0.10, "smallest young (ball-less) head the "
+                                             "rosette fallback reports, m: plants before "
+                                             "heading are smaller than heading ones",
+                                             0.01, 1.0)
     rosette_max_cover: float = param(0.3, "the rosette fallback runs only on open soil: in "
                                      "frames whose vegetation cover exceeds this the crop is "
                                      "heading (heads show balls) and a ball-less round blob is "
@@ -209,6 +235,10 @@ class DetectorParams:
         for name, lo, hi in pairs:
             if lo > hi:
                 raise ParamError(f"detector.{name} min {lo} must be <= max {hi}")
+        if self.young_head_diameter_min_m > self.head_diameter_max_m:
+            raise ParamError(f"detector.young_head_diameter_min_m "
+                             f"{self.young_head_diameter_min_m} must be <= "
+                             f"detector.head_diameter_max_m {self.head_diameter_max_m}")
         w = self.ball_score_weights
         if len(w) != 3 or not all(math.isfinite(float(v)) for v in w):
             raise ParamError(f"detector.ball_score_weights = {list(w)} must be 3 finite numbers")
@@ -466,6 +496,12 @@ class LettuceDetector:
                 cut.append((b.at_border, b.visible))
                 if b.at_border:
                     counts["at_border"] = counts.get("at_border", 0) + 1
+        if p.plant_overlap_max < 1.0:
+            keep = one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
+                                      p.ball_fraction_max, p.plant_overlap_max)
+            if len(keep) < len(heads):
+                counts["rejected_same_plant"] = len(heads) - len(keep)
+                heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
             rosettes = self._rosettes(veg, heads, gsd, counts)
@@ -733,7 +769,7 @@ class LettuceDetector:
         """Head-sized round vegetation blobs holding no ball: centre of their largest
         inscribed disc region (distance-transform peaks, split by watershed)."""
         p = self.params
-        r_min = 0.5 * p.head_diameter_min_m / gsd
+        r_min = 0.5 * p.young_head_diameter_min_m / gsd
         r_max = 0.5 * p.head_diameter_max_m / gsd
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
         out: list[tuple[float, float, float, float]] = []
@@ -753,7 +789,13 @@ class LettuceDetector:
                     counts["rosette_not_isolated"] = counts.get("rosette_not_isolated", 0) + 1
                     continue
                 r = math.sqrt(blob.area / math.pi)
-                if not 0.8 * r_min <= r <= 1.2 * r_max or blob.solidity < 0.7:
+                if not 0.8 * r_min <= r <= 1.2 * r_max:
+                    continue
+                # a young head's overlapping leaves make it as round and solid as a ball; a
+                # weed's separate lobes do not
+                if (blob.solidity < p.min_solidity or blob.circularity < p.min_circularity
+                        or blob.elongation > p.max_elongation):
+                    counts["rosette_shape"] = counts.get("rosette_shape", 0) + 1
                     continue
                 conf = 0.5 * min(1.0, blob.solidity)
                 if conf >= p.min_confidence:

@@ -219,3 +219,31 @@ def test_head_fields_and_renamed_parameter() -> None:
     assert detector_params_from_flat({"detector.head_height_m": 0.1}).head_height_m == 0.1
     with pytest.raises(ParamError, match="head_height_m"):
         detector_params_from_flat({"detector.head_height_m": 0.8})
+
+
+def test_a_cut_ball_is_as_round_as_the_most_elongated_whole_ball_allowed() -> None:
+    """A cut ball's roundness (1 - 2 rms / r of the circle fitted to its arc) is judged against
+    roundness_of_ellipse(max_elongation): the roundness of the whole outline of the most
+    elongated ball allowed. The formula matches measured outlines, and a circle cut by the
+    border scores as round as a whole one (the border is not counted as outline)."""
+    import cv2
+
+    from lettuce_harvester.perception.border import fit_circle, measure_cut, roundness_of_ellipse
+
+    assert roundness_of_ellipse(1.0) == 1.0
+    assert roundness_of_ellipse(1.45) == pytest.approx(0.740, abs=1e-3)
+
+    def outline(centre: tuple[int, int], axis_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+        mask = np.zeros((240, 320), np.uint8)
+        cv2.ellipse(mask, centre, (round(30 * axis_ratio), 30), 0.0, 0, 360, 255, -1)
+        cnts, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        return cnts[0], mask
+
+    for q in (1.2, 1.45, 1.9):
+        pts = outline((160, 120), q)[0].reshape(-1, 2)
+        got = fit_circle(pts[:, 0], pts[:, 1])
+        assert got is not None
+        assert 1.0 - 2.0 * got[3] / got[2] == pytest.approx(roundness_of_ellipse(q), abs=0.03)
+    cnt, mask = outline((10, 120), 1.0)  # 20 px of its 30 px radius beyond the border
+    cut = measure_cut(cnt, float(cv2.countNonZero(mask)), 320, 240, 2)
+    assert cut is not None and cut.roundness > 0.95 and cut.visible_fraction < 0.95

@@ -122,6 +122,16 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     return CutCircle(float(u), float(v), float(r), vis, roundness, fill)
 
 
+def roundness_of_ellipse(axis_ratio: float) -> float:
+    """The ``CutCircle.roundness`` (1 - 2 rms / r of the circle fit) of an ellipse's outline
+    with the given major / minor axis ratio q: its radius about the fitted circle varies as
+    (a - b) / 2 cos 2 theta, so rms / r = (q - 1) / ((q + 1) sqrt 2). A cut ball is judged
+    round when it is as round as the most elongated whole ball allowed (max_elongation),
+    not by the hull circularity of whole balls, which forgives much more."""
+    q = max(1.0, float(axis_ratio))
+    return 1.0 - 2.0 * (q - 1.0) / ((q + 1.0) * math.sqrt(2.0))
+
+
 def fill_border_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
     """``mask`` (uint8 0/255) with every background region of at most ``max_area_px`` pixels
     filled, also those that reach the image border.

@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
-from .border import fill_border_holes, fit_circle, measure_cut
+from .border import fill_border_holes, fit_circle, measure_cut, roundness_of_ellipse
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
 from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
 from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
@@ -749,7 +749,9 @@ class LettuceDetector:
             return reject("rejected_border")
         if r < r_min or r > r_max:
             return reject("rejected_size")
-        if (b.circularity < p.min_circularity or b.solidity < p.min_solidity
+        # a cut ball's "circularity" is the roundness of its arc (see roundness_of_ellipse)
+        circ_min = roundness_of_ellipse(p.max_elongation) if b.at_border else p.min_circularity
+        if (b.circularity < circ_min or b.solidity < p.min_solidity
                 or b.elongation > p.max_elongation):
             return reject("rejected_shape")
         if b.ring < p.min_leaf_ring:
@@ -758,7 +760,7 @@ class LettuceDetector:
         def ramp(value: float, lo: float, hi: float) -> float:
             return min(1.0, max(0.0, (value - lo) / max(1e-6, hi - lo)))
 
-        shape = 0.5 + 0.5 * ramp(b.circularity, p.min_circularity, 1.0)
+        shape = 0.5 + 0.5 * ramp(b.circularity, circ_min, 1.0)
         solid = 0.5 + 0.5 * ramp(b.solidity, p.min_solidity, 1.0)
         ring = 0.5 + 0.5 * ramp(b.ring, p.min_leaf_ring, 1.0)
         round_ = 0.5 + 0.5 * ramp(p.max_elongation - b.elongation, 0.0, p.max_elongation - 1.0)
@@ -791,9 +793,12 @@ class LettuceDetector:
                 r = math.sqrt(blob.area / math.pi)
                 if not 0.8 * r_min <= r <= 1.2 * r_max:
                     continue
-                # a young head's overlapping leaves make it as round and solid as a ball; a
-                # weed's separate lobes do not
-                if (blob.solidity < p.min_solidity or blob.circularity < p.min_circularity
+                if blob.solidity < 0.7:
+                    continue
+                # below heading size weeds compete: a young head's overlapping leaves make it
+                # as round and solid as a ball, a weed's separate lobes do not
+                if r < 0.5 * p.head_diameter_min_m / gsd and (
+                        blob.solidity < p.min_solidity or blob.circularity < p.min_circularity
                         or blob.elongation > p.max_elongation):
                     counts["rosette_shape"] = counts.get("rosette_shape", 0) + 1
                     continue

@@ -33,9 +33,9 @@ import numpy as np
 
 from ..params import param
 from ..perception.tracking import Track
+from ..stats import median
 from .row_model import (
     fit_row,
-    median,
     plant_spacing,
     quadratic_prediction,
     spacing_phase,

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..stats import median
+
 
 def fit_row(points: np.ndarray, slope_prior_m2: float = 0.0) -> tuple[float, float] | None:
     """Row line x = a + s * y through (n, 2) points by ridge-regularised least squares:
@@ -70,14 +72,6 @@ def plant_spacing(ys: np.ndarray, min_spacing_m: float) -> float | None:
     base = float(np.min(gaps))
     units = np.maximum(1.0, np.round(gaps / base))
     return median(gaps / units)
-
-
-def median(values: np.ndarray) -> float:
-    """The median of a non-empty 1-D array. Not ``np.median``: its first call imports
-    ``numpy.ma`` (numpy 2), 9 ms inside the first control period that sees two heads."""
-    v = np.sort(np.asarray(values, dtype=float).ravel())
-    n = len(v)
-    return float(v[n // 2]) if n % 2 else float(0.5 * (v[n // 2 - 1] + v[n // 2]))
 
 
 def spacing_phase(y_m: float, y_last_m: float, spacing_m: float) -> float:

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..stats import median
+
 _g = (np.arange(21) - 10.0) / 10.0
 _DISC = np.stack(np.meshgrid(_g, _g), axis=-1).reshape(-1, 2)
 _DISC = _DISC[np.hypot(_DISC[:, 0], _DISC[:, 1]) <= 1.0]
@@ -60,7 +62,7 @@ def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
             return None
         r = math.sqrt(r2)
         res = np.abs(np.hypot(x - cu, y - cv_) - r)
-        keep = res <= max(1.0, 2.5 * float(np.median(res)))
+        keep = res <= max(1.0, 2.5 * median(res))
         if keep.sum() < min_points:
             return None
     return cu, cv_, r, float(np.sqrt(np.mean(res[keep] ** 2)))

@@ -117,7 +117,7 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     angles = np.arctan2(ys - v, xs - u)
     bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
                        minlength=36)
-    if np.count_nonzero(bins) < 0.4 * 36:
+    if np.count_nonzero(bins) < 0.35 * 36:
         return None
     fill = min(1.0, area_px / max(1e-9, vis * math.pi * r * r))
     roundness = max(0.0, 1.0 - 2.0 * rms / r)

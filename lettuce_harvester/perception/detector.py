@@ -63,6 +63,7 @@ from .segmentation import (
     disk,
     excess_green,
     fill_holes,
+    fill_hulls,
     green_minimum_mask,
     local_contrast,
     open_close,
@@ -554,12 +555,20 @@ class LettuceDetector:
                                   cv2.getStructuringElement(cv2.MORPH_RECT, (side, side)))
         # (a ball-sized hole cut by the image border counts: the border is not soil)
         closed = fill_border_holes(closed, math.pi * (4.0 * r_min_px) ** 2)
-        inside = cv2.dilate(fill_holes(closed), disk(2)) > 0
+        enclosed = cv2.dilate(fill_holes(closed), disk(2)) > 0
+        # a ball of ball colour may also sit where its plant's leaves only half surround it
+        # (in the convex hull of the plant); a neutral one must be enclosed (white stones and
+        # straw lie in the bays of plants on open soil)
+        plant_r_max = (r_min_px * p.head_diameter_max_m / p.head_diameter_min_m
+                       / p.ball_fraction_min)  # the largest plant's radius, px
+        hull = fill_holes(fill_hulls(closed, math.pi * (2.0 * r_min_px) ** 2,
+                                     math.pi * plant_r_max ** 2))
+        inside = cv2.dilate(hull, disk(2)) > 0
         # ball colour: between dark leaf and soil in r/g, greener than blue; or, enclosed by
         # the plant, neutral and brighter than its surroundings (a whitish or clipped ball)
         colour_ok = (((pale > np.float32(p.pale_ratio_min))
                       & (pale < np.float32(p.pale_ratio_max)) & (planes.g8 > planes.b8))
-                     | (inside & neutral_bright(small, 4.0 * r_min_px, around, planes)))
+                     | (enclosed & neutral_bright(small, 4.0 * r_min_px, around, planes)))
         score = ball_score(small, pale, p.ball_score_weights, planes)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
@@ -724,12 +733,14 @@ class LettuceDetector:
                               self.params.head_height_m)
         return shape_map(jac @ np.diag([sx, sy]))
 
-    @staticmethod
-    def _ring_fraction(veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
-        """Vegetation fraction on a circle of radius 1.3 r around (cu, cv_), work-scale px;
-        points outside the image are ignored."""
-        us = np.round(cu + 1.3 * r * _RING_COS).astype(int)
-        vs = np.round(cv_ + 1.3 * r * _RING_SIN).astype(int)
+    def _ring_fraction(self, veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
+        """Vegetation fraction on a circle around (cu, cv_) (work-scale px) halfway between
+        the ball's edge (r) and the nearest its plant's edge can be (r / ball_fraction_max):
+        on the wrapper leaves, clear of their irregular tips; points outside the image are
+        ignored."""
+        k = 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
+        us = np.round(cu + k * r * _RING_COS).astype(int)
+        vs = np.round(cv_ + k * r * _RING_SIN).astype(int)
         hh, ww = veg.shape
         ok = (us >= 0) & (us < ww) & (vs >= 0) & (vs < hh)
         if not ok.any():

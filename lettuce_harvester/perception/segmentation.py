@@ -144,6 +144,21 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     return cv2.bitwise_or(mask, holes)
 
 
+def fill_hulls(mask: np.ndarray, min_area_px: float, max_area_px: float) -> np.ndarray:
+    """``mask`` (uint8 0/255) with the convex hull of each outer component of
+    ``min_area_px`` to ``max_area_px`` pixels filled: what a plant's leaves half surround (a
+    pale ball its wrapper leaves do not close around) counts as inside that plant. Larger
+    components are several plants grown together, whose hull holds the soil between them."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hulls = [cv2.convexHull(c) for c in contours
+             if min_area_px <= cv2.contourArea(c) <= max_area_px]
+    if not hulls:
+        return mask
+    out = mask.copy()
+    cv2.fillPoly(out, hulls, 255)
+    return out
+
+
 def vegetation_mask(image_bgr: np.ndarray, t_min: float = 0.06, t_max: float = 0.16,
                     open_px: int = 1, close_px: int = 1) -> tuple[np.ndarray, float]:
     """Plants versus soil: normalized ExG > Otsu threshold (clamped to [t_min, t_max]),

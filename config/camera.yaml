@@ -47,6 +47,8 @@ camera_node:
       min_leaf_ring: 0.6
       border_margin_px: 2
       border_min_visible: 0.5
+      occluded_min_visible: 0.7
+      occluded_min_confidence: 0.6
       rosette_fallback: true
       young_head_diameter_min_m: 0.10
       plant_overlap_max: 0.2

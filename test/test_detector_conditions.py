@@ -247,3 +247,25 @@ def test_a_cut_ball_is_as_round_as_the_most_elongated_whole_ball_allowed() -> No
     cnt, mask = outline((10, 120), 1.0)  # 20 px of its 30 px radius beyond the border
     cut = measure_cut(cnt, float(cv2.countNonZero(mask)), 320, 240, 2)
     assert cut is not None and cut.roundness > 0.95 and cut.visible_fraction < 0.95
+
+
+def test_a_ball_partly_under_a_leaf_is_measured_by_its_outer_arc() -> None:
+    """A disc with a leaf over 25 % of it (a chord cut) is measured by the circle through the
+    rest of its outline: centre and radius within 1.5 px, seen share ~0.8; a 2:1 ellipse
+    (a leaf patch) is not taken for a half-hidden disc at min_visible 0.7."""
+    import cv2
+
+    from lettuce_harvester.perception.border import measure_occluded
+
+    mask = np.zeros((240, 320), np.uint8)
+    cv2.circle(mask, (160, 120), 30, 255, -1)
+    cv2.rectangle(mask, (160 - 40, 120 + 12), (160 + 40, 120 + 40), 0, -1)  # the leaf
+    cnts, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    c = measure_occluded(cnts[0], float(cv2.countNonZero(mask)), 0.7)
+    assert c is not None
+    assert math.hypot(c.u - 160, c.v - 120) < 1.5 and abs(c.r - 30) < 1.5
+    assert 0.75 < c.visible_fraction < 0.9 and c.roundness > 0.9
+    ellipse = np.zeros((240, 320), np.uint8)
+    cv2.ellipse(ellipse, (160, 120), (40, 20), 30.0, 0, 360, 255, -1)
+    cnts, _ = cv2.findContours(ellipse, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    assert measure_occluded(cnts[0], float(cv2.countNonZero(ellipse)), 0.7) is None

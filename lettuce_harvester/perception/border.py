@@ -26,6 +26,11 @@ _DISC = _DISC[np.hypot(_DISC[:, 0], _DISC[:, 1]) <= 1.0]
 """Sample points of the unit disc (317), for the visible share of a circle."""
 del _g
 
+MIN_ARC_SHARE = 0.35
+"""The arc a circle is fitted to must cover at least this share of the circle's angles (in
+10-degree bins): a shorter arc fixes no circle. A ball half cut by the border shows at most
+half; a leaf over its edge hides some of that."""
+
 
 @dataclass(frozen=True)
 class CutCircle:
@@ -96,7 +101,7 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     ``contour``: the blob's outer contour in image px (cv2 layout, every point); ``area_px``:
     its pixel area; ``fit``: an already fitted (u, v, r) from the outline of a split part (the
     cut between touching balls is not outline), used instead of fitting the arc. The arc must
-    cover at least 40 % of the circle's angles (a short arc fixes no circle).
+    cover MIN_ARC_SHARE of the circle's angles.
     """
     xs, ys = arc_points(contour, width, height, margin_px)
     if fit is None:
@@ -117,11 +122,60 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     angles = np.arctan2(ys - v, xs - u)
     bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
                        minlength=36)
-    if np.count_nonzero(bins) < 0.35 * 36:
+    if np.count_nonzero(bins) < MIN_ARC_SHARE * 36:
         return None
     fill = min(1.0, area_px / max(1e-9, vis * math.pi * r * r))
     roundness = max(0.0, 1.0 - 2.0 * rms / r)
     return CutCircle(float(u), float(v), float(r), vis, roundness, fill)
+
+
+def measure_occluded(contour: np.ndarray, area_px: float, min_visible: float = 0.5
+                     ) -> CutCircle | None:
+    """The circle of a ball partly hidden by a leaf over its edge, or None when the blob is not
+    such a disc with at least ``min_visible`` of it seen.
+
+    A wrapper leaf lying over the ball cuts it like the image border does, but along the
+    leaf's edge, which is not known. That edge lies inside the ball's disc and the rest of the
+    outline on its circle: the circle is refitted to the outline points not inside it until
+    it stops growing, and the points on it must cover MIN_ARC_SHARE of its angles.
+    ``visible_fraction`` is the blob's area over the disc's; a blob larger than its disc (by
+    15 %) is not a disc. ``contour``: the blob's outer contour (cv2 layout, every point),
+    image px; ``area_px``: its pixel area.
+    """
+    pts = contour.reshape(-1, 2).astype(float)
+    got = fit_circle(pts[:, 0], pts[:, 1])
+    if got is None:
+        return None
+    u, v, r, rms = got
+    # the ball's edge is the outer part of the outline: the leaf's edge lies inside the disc.
+    # Refit to the points not inside the circle until it stops growing (at most 4 times).
+    arc = np.ones(len(pts), bool)
+    for _ in range(4):
+        signed = np.hypot(pts[:, 0] - u, pts[:, 1] - v) - r
+        arc = signed >= -max(1.0, 0.05 * r)
+        if arc.sum() < 12:
+            return None
+        got = fit_circle(pts[arc, 0], pts[arc, 1])
+        if got is None:
+            return None
+        if got[2] <= r + 0.1:
+            u, v, r, rms = got
+            break
+        u, v, r, rms = got
+    if r <= 1.0:
+        return None
+    seen = area_px / (math.pi * r * r)
+    if not min_visible <= seen <= 1.15:
+        return None
+    res = np.abs(np.hypot(pts[:, 0] - u, pts[:, 1] - v) - r)
+    arc = res <= max(1.0, 2.5 * median(res[arc]))
+    angles = np.arctan2(pts[arc, 1] - v, pts[arc, 0] - u)
+    bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
+                       minlength=36)
+    if np.count_nonzero(bins) < MIN_ARC_SHARE * 36:
+        return None
+    return CutCircle(float(u), float(v), float(r), min(1.0, seen),
+                     max(0.0, 1.0 - 2.0 * rms / r), 1.0)
 
 
 def roundness_of_ellipse(axis_ratio: float) -> float:

@@ -53,7 +53,13 @@ import cv2
 import numpy as np
 
 from ..params import ParamError, build, check_known, config_dir, load_params_file, param
-from .border import fill_border_holes, fit_circle, measure_cut, roundness_of_ellipse
+from .border import (
+    fill_border_holes,
+    fit_circle,
+    measure_cut,
+    measure_occluded,
+    roundness_of_ellipse,
+)
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
 from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
 from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
@@ -197,6 +203,13 @@ class DetectorParams:
                                       "at_border, centre and size from a circle fitted to its "
                                       "visible arc) when at least this share of it is inside "
                                       "the image; 1 = never", 0.5, 1.0)
+    occluded_min_visible: float = param(0.7, "a ball too elongated to be one whole (a "
+                                        "wrapper leaf over its edge) is measured by the circle "
+                                        "through its outline and reported when at least this "
+                                        "share of that disc is seen; 1 = never", 0.5, 1.0)
+    occluded_min_confidence: float = param(0.6, "the confidence a ball measured as partly "
+                                           "hidden by a leaf needs (pale leaf patches make "
+                                           "such arcs too, at lower confidence)", 0.0, 1.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
     young_head_diameter_min_m: float = param(0.10, "smallest young (ball-less) head the "
@@ -334,7 +347,8 @@ class _Blob:
     ring: float
     touches_border: bool  # cut by the border and not measurable as a cut disc
     at_border: bool = False  # cut by the border, measured from its visible arc
-    visible: float = 1.0  # share of the ball inside the image
+    visible: float = 1.0  # share of the ball seen (inside the image, not under a leaf)
+    occluded: bool = False  # partly under a leaf, measured from its outline's arc
 
 
 class LettuceDetector:
@@ -490,9 +504,9 @@ class LettuceDetector:
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
         for b, f in zip(blobs, local, strict=True):
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
-            if b.at_border:
+            if b.at_border or b.occluded:
                 conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
-            if conf >= p.min_confidence:
+            if conf >= (p.occluded_min_confidence if b.occluded else p.min_confidence):
                 heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
                 cut.append((b.at_border, b.visible))
                 if b.at_border:
@@ -724,7 +738,26 @@ class LettuceDetector:
                 ring = self._ring_fraction(veg, c.u, c.v, c.r)
                 return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, c.fill, 1.0, ring,
                              False, True, c.visible_fraction)
+        if not border and elongation > self.params.max_elongation:
+            hidden = self._occluded(cnt + np.array([x0, y0], np.int32), pixels, solidity, veg)
+            if hidden is not None:
+                return hidden
         return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
+
+    def _occluded(self, contour: np.ndarray, pixels: float, solidity: float,
+                  veg: np.ndarray) -> _Blob | None:
+        """A blob too elongated for a ball, measured as a ball partly hidden by a leaf over
+        its edge (``border.measure_occluded``): the circle through its outline, when at least
+        ``occluded_min_visible`` of that disc is seen. Image (work-scale) px."""
+        p = self.params
+        if p.occluded_min_visible >= 1.0:
+            return None
+        c = measure_occluded(contour, pixels, p.occluded_min_visible)
+        if c is None:
+            return None
+        ring = self._ring_fraction(veg, c.u, c.v, c.r)
+        return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, solidity, 1.0, ring, False,
+                     False, c.visible_fraction, occluded=True)
 
     def _shape_map(self, u: float, v: float) -> np.ndarray | None:
         """Unit-determinant pixel -> ground shape map at work-scale pixel (u, v)."""
@@ -761,7 +794,8 @@ class LettuceDetector:
         if r < r_min or r > r_max:
             return reject("rejected_size")
         # a cut ball's "circularity" is the roundness of its arc (see roundness_of_ellipse)
-        circ_min = roundness_of_ellipse(p.max_elongation) if b.at_border else p.min_circularity
+        circ_min = (roundness_of_ellipse(p.max_elongation) if b.at_border or b.occluded
+                    else p.min_circularity)
         if (b.circularity < circ_min or b.solidity < p.min_solidity
                 or b.elongation > p.max_elongation):
             return reject("rejected_shape")

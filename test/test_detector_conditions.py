@@ -269,3 +269,25 @@ def test_a_ball_partly_under_a_leaf_is_measured_by_its_outer_arc() -> None:
     cv2.ellipse(ellipse, (160, 120), (40, 20), 30.0, 0, 360, 255, -1)
     cnts, _ = cv2.findContours(ellipse, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     assert measure_occluded(cnts[0], float(cv2.countNonZero(ellipse)), 0.7) is None
+
+
+def test_a_young_plant_cut_by_the_border_is_reported_from_its_arc() -> None:
+    """A ball-less young plant (a round green rosette on soil) with 70 % of it in the image is
+    reported by the rosette fallback at the centre of the circle through its visible arc,
+    flagged at_border with about its visible share; one with 30 % in the image is not."""
+    import cv2
+
+    def frame(centre_u: int) -> np.ndarray:
+        img = np.full((480, 640, 3), (60, 85, 115), np.uint8)  # soil, BGR
+        rng = np.random.default_rng(1)
+        img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+        cv2.circle(img, (centre_u, 240), 60, (40, 150, 70), -1, cv2.LINE_AA)  # 0.19 m plant
+        return img
+
+    det = LettuceDetector()
+    heads = det.detect(frame(20)).heads  # 60 px radius, centre 20 px inside: ~70 % visible
+    assert len(heads) == 1
+    h = heads[0]
+    assert h.at_border and abs(h.u - 20) < 4 and abs(h.v - 240) < 4
+    assert 0.6 < h.visible_fraction < 0.8
+    assert det.detect(frame(-25)).heads == []  # centre outside: 30 % visible

@@ -519,9 +519,9 @@ class LettuceDetector:
                 heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
-            rosettes = self._rosettes(veg, heads, gsd, counts)
-            heads += rosettes
-            cut += [(False, 1.0)] * len(rosettes)  # found whole, on open soil
+            for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts):
+                heads.append((u, v, r, conf))
+                cut.append((at_border, visible))
         t = lap("measure", t)
 
         out = self._project(heads, sx, sy, cut)
@@ -812,14 +812,17 @@ class LettuceDetector:
         return float((shape * solid * ring * round_) ** 0.5)
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
-                  gsd: float, counts: dict[str, int]) -> list[tuple[float, float, float, float]]:
+                  gsd: float, counts: dict[str, int]
+                  ) -> list[tuple[float, float, float, float, bool, float]]:
         """Head-sized round vegetation blobs holding no ball: centre of their largest
-        inscribed disc region (distance-transform peaks, split by watershed)."""
+        inscribed disc region (distance-transform peaks, split by watershed), or of the circle
+        through the visible arc of a plant cut by the image border. Returns (u, v, ball radius
+        px, confidence, at_border, visible fraction) per head."""
         p = self.params
         r_min = 0.5 * p.young_head_diameter_min_m / gsd
         r_max = 0.5 * p.head_diameter_max_m / gsd
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
-        out: list[tuple[float, float, float, float]] = []
+        out: list[tuple[float, float, float, float, bool, float]] = []
         h, w = veg.shape
         for x, y, comp, area, (bx, by, bw, bh) in self._components(opened, pad=0):
             if area < 0.6 * math.pi * r_min * r_min:
@@ -830,7 +833,7 @@ class LettuceDetector:
                 continue
             for part, fit in self._split(comp, 0.6 * r_min, counts):
                 blob = self._measure(part, veg, x, y, fit)
-                if blob is None or blob.touches_border or blob.at_border:
+                if blob is None or blob.touches_border:
                     continue
                 if blob.ring > 0.5:  # not outlined by soil: a leaf cluster in a canopy
                     counts["rosette_not_isolated"] = counts.get("rosette_not_isolated", 0) + 1
@@ -847,10 +850,16 @@ class LettuceDetector:
                         or blob.elongation > p.max_elongation):
                     counts["rosette_shape"] = counts.get("rosette_shape", 0) + 1
                     continue
-                conf = 0.5 * min(1.0, blob.solidity)
+                # a plant cut by the border must show a round arc, filled (not a leaf cluster)
+                if blob.at_border and (blob.circularity < roundness_of_ellipse(p.max_elongation)
+                                       or blob.solidity < p.min_solidity):
+                    counts["rosette_shape"] = counts.get("rosette_shape", 0) + 1
+                    continue
+                conf = 0.5 * min(1.0, blob.solidity) * math.sqrt(blob.visible)
                 if conf >= p.min_confidence:
                     out.append((blob.u, blob.v, r * 0.5 * (p.ball_fraction_min
-                                                          + p.ball_fraction_max), conf))
+                                                          + p.ball_fraction_max), conf,
+                                blob.at_border, blob.visible))
                     counts["rosettes"] = counts.get("rosettes", 0) + 1
         return out
 

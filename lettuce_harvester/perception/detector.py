@@ -517,6 +517,12 @@ class LettuceDetector:
             if len(keep) < len(heads):
                 counts["rejected_same_plant"] = len(heads) - len(keep)
                 heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
+        if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
+            keep = self._one_ball_per_plant_blob(veg, heads, gsd)
+            if len(keep) < len(heads):
+                counts["rejected_same_plant"] = (counts.get("rejected_same_plant", 0)
+                                                 + len(heads) - len(keep))
+                heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
             for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts):
@@ -810,6 +816,36 @@ class LettuceDetector:
         ring = 0.5 + 0.5 * ramp(b.ring, p.min_leaf_ring, 1.0)
         round_ = 0.5 + 0.5 * ramp(p.max_elongation - b.elongation, 0.0, p.max_elongation - 1.0)
         return float((shape * solid * ring * round_) ** 0.5)
+
+    def _one_ball_per_plant_blob(self, veg: np.ndarray,
+                                 heads: list[tuple[float, float, float, float]],
+                                 gsd: float) -> list[int]:
+        """On open soil each plant is its own vegetation blob and holds one head: of the
+        balls in one blob that is a single plant (no larger than the largest plant, and
+        convex: two plants grown together make a waist), only the largest is kept; the others
+        are pale wrapper leaves. Indices (ascending) of the heads kept; work-scale px."""
+        p = self.params
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
+        h, w = veg.shape
+        groups: dict[int, list[int]] = {}
+        for k, (u, v, _, _) in enumerate(heads):
+            lab = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+            groups.setdefault(lab, []).append(k)
+        plant_area_max = math.pi * (0.5 * p.head_diameter_max_m / gsd) ** 2 * 1.2
+        drop: set[int] = set()
+        for lab, members in groups.items():
+            if lab == 0 or len(members) < 2 or stats[lab, cv2.CC_STAT_AREA] > plant_area_max:
+                continue
+            x, y = stats[lab, cv2.CC_STAT_LEFT], stats[lab, cv2.CC_STAT_TOP]
+            bw, bh = stats[lab, cv2.CC_STAT_WIDTH], stats[lab, cv2.CC_STAT_HEIGHT]
+            blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
+            contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
+            if hull <= 0 or stats[lab, cv2.CC_STAT_AREA] / hull < p.min_solidity:
+                continue  # a waist: two plants touching
+            best = max(members, key=lambda k: heads[k][2])
+            drop.update(k for k in members if k != best)
+        return [k for k in range(len(heads)) if k not in drop]
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
                   gsd: float, counts: dict[str, int]

@@ -481,9 +481,9 @@ def _plant(g: Grid, p: Plant, fine: np.ndarray) -> None:
             z = ground + 0.004 + layer + zpk * (rise + cup) + crink
             # veins: raised pale midrib and lateral veins running out to the margin
             mid = np.exp(-(np.abs(across) / (0.05 * width + 1e-4)) ** 2) * (tt < 0.97)
-            lat_v = np.exp(-((np.mod(t * 9.0 - np.abs(across) / width * 2.2, 1.0) - 0.5) / 0.06)
-                           ** 2) * (1 - mid)
-            vein = np.clip(mid + 0.35 * lat_v, 0, 1)
+            lat_v = np.exp(-((np.mod(t * 7.0 - 1.6 * np.sqrt(np.abs(across) / width + 1e-6)
+                                     + 0.15 * fl, 1.0) - 0.5) / 0.05) ** 2) * (1 - mid)
+            vein = np.clip(mid + 0.15 * lat_v, 0, 1)
             shade = rng.uniform(0.8, 1.2)
             base_col = leaf * shade
             if p.variety == "red_leaf":
@@ -495,7 +495,8 @@ def _plant(g: Grid, p: Plant, fine: np.ndarray) -> None:
                 col = base_col * grad
                 if p.variety == "young":
                     col = col * 1.2
-            vein_col = np.array([0.25, 0.35, 0.16], np.float32)
+            vein_col = (np.array([0.16, 0.12, 0.06], np.float32) if p.variety == "red_leaf"
+                        else np.array([0.22, 0.32, 0.15], np.float32))
             col = col * (1 - 0.5 * vein[..., None]) + vein_col * 0.5 * vein[..., None]
             if rng.random() < 0.15 and zpk < 0.06:   # a yellowing, senescent outer leaf
                 col = col * np.array([1.8, 1.2, 0.8], np.float32)
@@ -736,7 +737,7 @@ def _sample_scene(condition: str, rng: np.random.Generator) -> tuple[Scene, list
     sc.blur_sigma_px = rng.uniform(0.4, 0.9)
     if condition == "low_sun":
         sc.sun_elev_deg = rng.uniform(8, 20)
-        sc.sun_power = rng.uniform(3.5, 6.0)
+        sc.sun_power = rng.uniform(6.0, 10.0)
         sc.sun_rgb = (1.0, rng.uniform(0.75, 0.88), rng.uniform(0.5, 0.7))
     elif condition == "overcast":
         sc.sun_power = 0.0 if rng.random() < 0.6 else rng.uniform(0.1, 0.4)
@@ -766,7 +767,7 @@ def _sample_scene(condition: str, rng: np.random.Generator) -> tuple[Scene, list
     x0 = rng.uniform(-0.08, 0.08)
     if condition == "closed_canopy":
         sep = rng.uniform(0.26, 0.32)
-        rows = [x0 - sep / 2, x0 + sep / 2] + ([x0 + 1.5 * sep] if rng.random() < 0.5 else [])
+        rows = [x0 - sep, x0, x0 + sep] + ([x0 + 2 * sep] if rng.random() < 0.5 else [])
     elif condition == "border":
         sep = rng.uniform(0.7, 0.95)
         rows = [x0 - sep / 2, x0 + sep / 2]
@@ -798,9 +799,9 @@ def _sample_scene(condition: str, rng: np.random.Generator) -> tuple[Scene, list
     y_lo = float(np.nanmin(g_ext[:, 1])) - 0.3
     y_hi = float(np.nanmax(g_ext[:, 1])) + 0.3
     plants: list[Plant] = []
-    base_leaf = {"iceberg": (0.05, 0.14, 0.03), "butterhead": (0.07, 0.17, 0.035),
+    base_leaf = {"iceberg": (0.055, 0.13, 0.035), "butterhead": (0.07, 0.16, 0.04),
                  "romaine": (0.035, 0.10, 0.022), "young": (0.06, 0.16, 0.03),
-                 "red_leaf": (0.12, 0.035, 0.03)}[variety]
+                 "red_leaf": (0.09, 0.028, 0.024)}[variety]
     for li, lx in enumerate(rows + extra):
         phase = rng.uniform(0, spacing) + (0.5 * spacing if li % 2 else 0.0)
         y = y_lo + phase
@@ -839,9 +840,10 @@ def _make_plant(variety: str, condition: str, x: float, y: float, d_mean: float,
         elif rng.random() < 0.1:
             p.pale = rng.uniform(0.1, 0.4)
     elif variety == "butterhead":
+        # a loose heart of soft leaves barely above the wrappers, nearly their colour
         p.ball_radius = radius * rng.uniform(0.35, 0.5)
-        p.top = rng.uniform(0.07, 0.10)
-        p.ball_rgb = tuple(float(v) * tone for v in (0.10, 0.22, 0.045))  # type: ignore
+        p.top = rng.uniform(0.06, 0.085)
+        p.ball_rgb = tuple(float(v) * rng.uniform(1.0, 1.2) for v in leaf)  # type: ignore
         p.crinkle = rng.uniform(0.2, 0.5)
         p.loose = True
     elif variety == "romaine":
@@ -861,7 +863,7 @@ def _make_plant(variety: str, condition: str, x: float, y: float, d_mean: float,
         p.frill = rng.uniform(0.5, 1.0)
         p.crinkle = 1.5
         red = rng.uniform(0.8, 1.2)
-        p.leaf_rgb = (0.12 * red, 0.035 * tone, 0.035 * rng.uniform(0.8, 1.5))
+        p.leaf_rgb = (0.09 * red, 0.028 * tone, 0.024 * rng.uniform(0.8, 1.4))
     return p
 
 

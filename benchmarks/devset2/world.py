@@ -639,9 +639,11 @@ def _raycast(g: Grid, camera: CameraModel, radiance: np.ndarray) -> np.ndarray:
     ay = (c[1] - g.y0) / g.cell - c[2] * by
 
     def at(z: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Grid coordinates (cells) where the rays reach height ``z`` (m)."""
         return (ax + bx * z).astype(np.float32), (ay + by * z).astype(np.float32)
 
     def height(mx: np.ndarray, my: np.ndarray) -> np.ndarray:
+        """Height field (m) sampled at grid coordinates (cells)."""
         return cv2.remap(g.h, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     levels = np.linspace(ztop, zbot, 28)

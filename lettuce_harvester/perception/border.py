@@ -24,6 +24,8 @@ _g = (np.arange(21) - 10.0) / 10.0
 _DISC = np.stack(np.meshgrid(_g, _g), axis=-1).reshape(-1, 2)
 _DISC = _DISC[np.hypot(_DISC[:, 0], _DISC[:, 1]) <= 1.0]
 """Sample points of the unit disc (317), for the visible share of a circle."""
+_DISC_U, _DISC_V = _DISC[:, 0].copy(), _DISC[:, 1].copy()
+"""Its u and v coordinates."""
 del _g
 
 
@@ -42,38 +44,79 @@ class CutCircle:
     fill: float
 
 
+def _lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(a, b, rcond=None)[0]`` for a float (n, 3) ``a`` and (n,) ``b``: the
+    same LAPACK call (the gufunc ``np.linalg.lstsq`` wraps, so bit-identical results) without
+    the wrapper's ~12 us of checks and conversions; the public function where that gufunc is
+    missing, or when it returns non-finite values (the public one raises LinAlgError then)."""
+    if _GELSD is not None:
+        with np.errstate(all="ignore"):
+            sol = _GELSD(a, b[:, None], _RCOND3 * max(3, len(a)), signature="ddd->ddid")[0]
+        sol = sol[:, 0]
+        if math.isfinite(sol[0]) and math.isfinite(sol[1]) and math.isfinite(sol[2]):
+            return sol
+    return np.linalg.lstsq(a, b, rcond=None)[0]
+
+
+_GELSD = getattr(getattr(np.linalg, "_umath_linalg", None), "lstsq", None)
+_RCOND3 = float(np.finfo(float).eps)
+"""The gufunc behind ``np.linalg.lstsq`` (None if this numpy has none) and its default rcond
+per row or column (eps x max(m, n))."""
+
+
 def fit_circle(xs: np.ndarray, ys: np.ndarray, min_points: int = 12
                ) -> tuple[float, float, float, float] | None:
     """Least-squares (Kasa) circle through points with one outlier-trimming pass:
     (u, v, radius, rms radial residual of the kept points), px; None if ill-posed. The one
     circle fit of the detector: split parts' outlines and the visible arcs of cut balls."""
-    if len(xs) < min_points:
+    n = len(xs)
+    if n < min_points:
         return None
     x, y = xs.astype(float), ys.astype(float)
-    keep = np.ones(len(x), bool)
+    a_all = np.empty((n, 3))
+    a_all[:, 0] = x
+    a_all[:, 1] = y
+    a_all[:, 2] = 1.0
+    b_all = x * x + y * y
+    a, b = a_all, b_all  # first pass: every point
     cu = cv_ = r = 0.0
-    res = np.zeros(len(x))
+    res = keep = None
     for _ in range(2):
-        a = np.column_stack((x[keep], y[keep], np.ones(int(keep.sum()))))
-        sol, *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
-        cu, cv_ = 0.5 * sol[0], 0.5 * sol[1]
-        r2 = sol[2] + cu * cu + cv_ * cv_
+        sol = _lstsq(a, b)
+        cu, cv_ = 0.5 * float(sol[0]), 0.5 * float(sol[1])
+        r2 = float(sol[2]) + cu * cu + cv_ * cv_
         if r2 <= 0:
             return None
         r = math.sqrt(r2)
         res = np.abs(np.hypot(x - cu, y - cv_) - r)
         keep = res <= max(1.0, 2.5 * median(res))
-        if keep.sum() < min_points:
+        if np.count_nonzero(keep) < min_points:
             return None
+        a, b = a_all[keep], b_all[keep]
     return cu, cv_, r, float(np.sqrt(np.mean(res[keep] ** 2)))
 
 
 def visible_fraction(u: float, v: float, r: float, width: int, height: int) -> float:
     """Share of the disc (u, v, r) inside the image [-0.5, width - 0.5] x [-0.5, height - 0.5]."""
-    pts = _DISC * r + (u, v)
-    inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= width - 0.5)
-              & (pts[:, 1] >= -0.5) & (pts[:, 1] <= height - 0.5))
-    return float(inside.mean())
+    # only the bounds the disc may cross are tested: the sample points lie within r of the
+    # centre (|_DISC| <= 1 and rounding is monotonic), so u - r >= -0.5 ... holds for all
+    # of them (every bound is tested for a negative or NaN radius)
+    every = not r >= 0.0
+    tests = []
+    if every or not u - r >= -0.5:
+        tests.append(_DISC_U * r + u >= -0.5)
+    if every or not u + r <= width - 0.5:
+        tests.append(_DISC_U * r + u <= width - 0.5)
+    if every or not v - r >= -0.5:
+        tests.append(_DISC_V * r + v >= -0.5)
+    if every or not v + r <= height - 0.5:
+        tests.append(_DISC_V * r + v <= height - 0.5)
+    if not tests:
+        return 1.0
+    inside = tests[0]
+    for t in tests[1:]:
+        inside = inside & t
+    return np.count_nonzero(inside) / len(_DISC)
 
 
 def arc_points(contour: np.ndarray, width: int, height: int, margin_px: int

@@ -121,6 +121,19 @@ _RING_COS = np.cos(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
 _RING_SIN = np.sin(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
 """The 32 directions of ``LettuceDetector._ring_fraction``'s circle."""
 
+_LINE_T = np.linspace(0.0, 1.0, 16)
+"""The 16 sample fractions along the segment between two peaks in ``LettuceDetector._peaks``."""
+
+_DISKS: dict[int, np.ndarray] = {}
+
+
+def _disk(radius_px: int) -> np.ndarray:
+    """``segmentation.disk(radius_px)``, made once per radius (read-only use only)."""
+    kernel = _DISKS.get(radius_px)
+    if kernel is None:
+        kernel = _DISKS[radius_px] = disk(radius_px)
+    return kernel
+
 
 def _u8(mask: np.ndarray) -> np.ndarray:
     """A bool mask as the uint8 0/255 mask OpenCV's morphology takes (no copy of the bools)."""
@@ -585,34 +598,58 @@ class LettuceDetector:
         return open_close(mask, k, 0)
 
     @staticmethod
-    def _components(mask: np.ndarray, pad: int = 2
-                    ) -> list[tuple[int, int, np.ndarray, float, tuple[int, int, int, int]]]:
-        """Outer contours of a uint8 mask as filled crops (holes filled): a list of
-        (x0, y0, crop, contour area px, bounding box x, y, w, h), work-scale pixels."""
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        h, w = mask.shape
+    def _outlines(mask: np.ndarray, min_area: float = -math.inf
+                  ) -> list[tuple[np.ndarray, float, tuple[int, int, int, int]]]:
+        """Outer contours of a uint8 mask (every point, image px) whose contour area is at
+        least ``min_area`` (px): a list of (contour, area, bounding box x, y, w, h)."""
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         out = []
         for cnt in contours:
-            x, y, bw, bh = cv2.boundingRect(cnt)
-            x0, y0 = max(0, x - pad), max(0, y - pad)
-            x1, y1 = min(w, x + bw + pad), min(h, y + bh + pad)
-            crop = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            cv2.drawContours(crop, [cnt], -1, 255, -1, offset=(-x0, -y0))
-            out.append((x0, y0, crop, float(cv2.contourArea(cnt)), (x, y, bw, bh)))
+            area = float(cv2.contourArea(cnt))
+            if area >= min_area:
+                out.append((cnt, area, cv2.boundingRect(cnt)))
+        return out
+
+    @staticmethod
+    def _crop(cnt: np.ndarray, box: tuple[int, int, int, int], shape: tuple[int, ...],
+              pad: int = 2) -> tuple[int, int, np.ndarray]:
+        """(x0, y0, crop): the contour filled (holes filled) into a uint8 crop of its bounding
+        box grown by ``pad`` px (within the image of ``shape``), top-left x0, y0."""
+        x, y, bw, bh = box
+        h, w = shape[:2]
+        x0, y0 = max(0, x - pad), max(0, y - pad)
+        crop = np.zeros((min(h, y + bh + pad) - y0, min(w, x + bw + pad) - x0), np.uint8)
+        cv2.drawContours(crop, [cnt], -1, 255, -1, offset=(-x0, -y0))
+        return x0, y0, crop
+
+    @staticmethod
+    def _components(mask: np.ndarray, pad: int = 2, min_area: float = -math.inf
+                    ) -> list[tuple[int, int, np.ndarray, float, tuple[int, int, int, int]]]:
+        """Outer contours of a uint8 mask (contour area >= ``min_area`` px) as filled crops
+        (holes filled): a list of (x0, y0, crop, contour area px, bounding box x, y, w, h),
+        work-scale pixels."""
+        out = []
+        for cnt, area, box in LettuceDetector._outlines(mask, min_area):
+            x0, y0, crop = LettuceDetector._crop(cnt, box, mask.shape, pad)
+            out.append((x0, y0, crop, area, box))
         return out
 
     def _split_and_measure(self, mask: np.ndarray, veg: np.ndarray, r_min_px: float,
                            counts: dict[str, int]) -> list[_Blob]:
         min_area = 0.5 * math.pi * r_min_px * r_min_px
         blobs: list[_Blob] = []
-        comps = [c for c in self._components(mask) if c[3] >= 0.3 * min_area]
+        comps = self._outlines(mask, 0.3 * min_area)
         counts["ball_candidates"] = len(comps)
-        for x0, y0, comp, _area, _box in comps:
+        for cnt, _area, box in comps:
+            x0, y0, comp = self._crop(cnt, box, mask.shape)
             if cv2.countNonZero(comp) < min_area:
                 counts["rejected_small"] = counts.get("rejected_small", 0) + 1
                 continue
             for part, fit in self._split(comp, r_min_px, counts):
-                blob = self._measure(part, veg, x0, y0, fit)
+                # an unsplit part is the filled contour: its outline is the contour itself
+                whole = part is comp
+                blob = self._measure(part, veg, x0, y0, fit, cnt if whole else None,
+                                     box if whole else None)
                 if blob is not None:
                     blobs.append(blob)
         return blobs
@@ -622,21 +659,31 @@ class LettuceDetector:
         """Distance-transform maxima (u, v, radius px) deeper than 0.6 r_min; two maxima whose
         connecting ridge stays above 85 % of the smaller radius are one (an elongated blob,
         not two touching discs)."""
-        kernel = disk(max(2, int(0.7 * r_min_px)))
-        peaks = (dist >= cv2.dilate(dist, kernel) - 1e-3) & (dist > 0.6 * r_min_px)
+        deep = dist > 0.6 * r_min_px
+        if not deep.any():
+            return []
+        kernel = _disk(max(2, int(0.7 * r_min_px)))
+        peaks = (dist >= cv2.dilate(dist, kernel) - 1e-3) & deep
+        ys, xs = np.nonzero(peaks)
+        if len(xs) == 1:  # one peak pixel: one maximum
+            return [(float(xs[0]), float(ys[0]), float(dist[ys[0], xs[0]]))]
         npk, labels = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
         found = []
-        for k in range(1, npk):
-            ys, xs = np.nonzero(labels == k)
+        if npk == 2:
             found.append((float(xs.mean()), float(ys.mean()), float(dist[ys, xs].max())))
+        else:
+            lab = labels[ys, xs]  # the peak pixels of each label, in raster order
+            for k in range(1, npk):
+                sel = lab == k
+                kx, ky = xs[sel], ys[sel]
+                found.append((float(kx.mean()), float(ky.mean()), float(dist[ky, kx].max())))
         found.sort(key=lambda p: -p[2])
         kept: list[tuple[float, float, float]] = []
         for u, v, r in found:
             merged = False
             for ku, kv, kr in kept:
-                t = np.linspace(0.0, 1.0, 16)
-                su = np.round(ku + t * (u - ku)).astype(int)
-                sv = np.round(kv + t * (v - kv)).astype(int)
+                su = np.round(ku + _LINE_T * (u - ku)).astype(int)
+                sv = np.round(kv + _LINE_T * (v - kv)).astype(int)
                 if float(dist[sv, su].min()) > 0.85 * min(r, kr):
                     merged = True
                     break
@@ -662,7 +709,7 @@ class LettuceDetector:
         pk = np.array(peaks)
         depth = pk[:, 2:3] - np.hypot(xs[None, :] - pk[:, 0:1], ys[None, :] - pk[:, 1:2])
         owner = np.argmax(depth, axis=0)
-        edge = comp > cv2.erode(comp, disk(1))
+        edge = comp > cv2.erode(comp, _disk(1))
         parts: list[tuple[np.ndarray, tuple[float, float, float] | None]] = []
         for i in range(len(peaks)):
             sel = owner == i
@@ -675,11 +722,15 @@ class LettuceDetector:
         return parts
 
     def _measure(self, part: np.ndarray, veg: np.ndarray, x0: int, y0: int,
-                 fit: tuple[float, float, float] | None = None) -> _Blob | None:
+                 fit: tuple[float, float, float] | None = None,
+                 outline: np.ndarray | None = None,
+                 box: tuple[int, int, int, int] | None = None) -> _Blob | None:
         """Moments, shape and context of one part (a crop whose top-left is x0, y0 in the
         work-scale image; ``veg`` is the whole work-scale vegetation mask). ``fit`` (u, v, r
         in crop pixels), when consistent with the part's own size, replaces the centre and
-        area of a part cut off a larger blob."""
+        area of a part cut off a larger blob. ``outline`` and ``box``: the part's outer
+        contour (every point) and bounding box in work-scale image px when known (the part
+        is that contour filled, so its own outer contour is the same), else found here."""
         m = cv2.moments(part, binaryImage=True)
         if m["m00"] <= 0:
             return None
@@ -689,8 +740,12 @@ class LettuceDetector:
         lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
         lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
         elongation = math.sqrt(lam1 / lam2) if lam2 > 1e-9 else float("inf")
-        contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        cnt = max(contours, key=cv2.contourArea)
+        if outline is None:
+            contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            cnt = max(contours, key=cv2.contourArea)
+            outline = cnt + np.array([x0, y0], np.int32)
+        else:
+            cnt = outline - np.array([x0, y0], np.int32)
         hull = cv2.convexHull(cnt)
         hull_area = cv2.contourArea(hull)
         hull_perim = cv2.arcLength(hull, True)
@@ -711,14 +766,14 @@ class LettuceDetector:
             area = math.pi * fit[2] * fit[2]
         cu, cv_ = cu + x0, cv_ + y0
         ring = self._ring_fraction(veg, cu, cv_, math.sqrt(area / math.pi))
-        bx, by, bw, bh = cv2.boundingRect(cnt)
+        bx, by, bw, bh = box if box is not None else cv2.boundingRect(outline)
         h, w = veg.shape
         margin = self.params.border_margin_px
-        border = (bx + x0 <= margin or by + y0 <= margin or bx + x0 + bw >= w - margin
-                  or by + y0 + bh >= h - margin)
+        border = (bx <= margin or by <= margin or bx + bw >= w - margin
+                  or by + bh >= h - margin)
         if border and self.params.border_min_visible < 1.0:
             img_fit = None if fit is None else (fit[0] + x0, fit[1] + y0, fit[2])
-            c = measure_cut(cnt + np.array([x0, y0], np.int32), pixels, w, h, margin, img_fit,
+            c = measure_cut(outline, pixels, w, h, margin, img_fit,
                             self.params.border_min_visible)
             if c is not None:  # shape checks on the arc: roundness, fill; no elongation
                 ring = self._ring_fraction(veg, c.u, c.v, c.r)
@@ -739,13 +794,19 @@ class LettuceDetector:
         on the wrapper leaves, clear of their irregular tips; points outside the image are
         ignored."""
         k = 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
-        us = np.round(cu + k * r * _RING_COS).astype(int)
-        vs = np.round(cv_ + k * r * _RING_SIN).astype(int)
+        kr = k * r
+        us = np.round(cu + kr * _RING_COS).astype(int)
+        vs = np.round(cv_ + kr * _RING_SIN).astype(int)
         hh, ww = veg.shape
-        ok = (us >= 0) & (us < ww) & (vs >= 0) & (vs < hh)
-        if not ok.any():
+        if cu - kr >= 0.0 and cv_ - kr >= 0.0 and cu + kr <= ww - 1 and cv_ + kr <= hh - 1:
+            # the whole circle is inside (|cos|, |sin| <= 1 and rounding is monotonic)
+            return np.count_nonzero(veg[vs, us]) / len(us)
+        # 0 <= us < ww and 0 <= vs < hh (a negative int64 is a huge uint64)
+        ok = (us.view(np.uint64) < ww) & (vs.view(np.uint64) < hh)
+        n = np.count_nonzero(ok)
+        if n == 0:
             return 0.0
-        return float(np.mean(veg[vs[ok], us[ok]] > 0))
+        return np.count_nonzero(veg[vs[ok], us[ok]]) / n
 
     def _ball_confidence(self, b: _Blob, r_min: float, r_max: float,
                          counts: dict[str, int]) -> float:
@@ -787,15 +848,17 @@ class LettuceDetector:
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
         out: list[tuple[float, float, float, float]] = []
         h, w = veg.shape
-        for x, y, comp, area, (bx, by, bw, bh) in self._components(opened, pad=0):
-            if area < 0.6 * math.pi * r_min * r_min:
-                continue
+        for cnt, _area, box in self._outlines(opened, 0.6 * math.pi * r_min * r_min):
+            bx, by, bw, bh = box
             if bw > 0.9 * w and bh > 0.9 * h:
                 continue  # closed canopy: no blob boundary to trust
             if any(bx <= u <= bx + bw and by <= v <= by + bh for u, v, _, _ in balls):
                 continue
+            x, y, comp = self._crop(cnt, box, opened.shape, pad=0)
             for part, fit in self._split(comp, 0.6 * r_min, counts):
-                blob = self._measure(part, veg, x, y, fit)
+                whole = part is comp  # unsplit: its outline is the contour itself
+                blob = self._measure(part, veg, x, y, fit, cnt if whole else None,
+                                     box if whole else None)
                 if blob is None or blob.touches_border or blob.at_border:
                     continue
                 if blob.ring > 0.5:  # not outlined by soil: a leaf cluster in a canopy
@@ -827,26 +890,42 @@ class LettuceDetector:
         that plane. ``cut`` gives each head's (at_border, visible fraction)."""
         if not heads:
             return []
+        n = len(heads)
         arr = np.array(heads, dtype=float)
-        uv = np.column_stack(((arr[:, 0] + 0.5) * sx - 0.5, (arr[:, 1] + 0.5) * sy - 0.5))
+        uv = np.empty((n, 2))
+        uv[:, 0] = (arr[:, 0] + 0.5) * sx - 0.5
+        uv[:, 1] = (arr[:, 1] + 0.5) * sy - 0.5
         z = self.params.head_height_m
         r_px = arr[:, 2] * math.sqrt(sx * sy)
-        flags = cut
+        us, vs, rs = uv[:, 0].tolist(), uv[:, 1].tolist(), r_px.tolist()
+        confs = arr[:, 3].tolist()
         if self.camera is None:  # calibration-free: pixels only
-            return [Head(float(uv[k, 0]), float(uv[k, 1]), math.nan, math.nan, math.nan,
-                         float(arr[k, 3]), float(r_px[k]), bool(flags[k][0]),
-                         float(flags[k][1])) for k in range(len(arr))]
-        ground = self.camera.pixel_to_ground(uv, z)
-        gsd = self.camera.metres_per_pixel(uv, z)
+            return [Head(us[k], vs[k], math.nan, math.nan, math.nan, confs[k], rs[k],
+                         bool(cut[k][0]), float(cut[k][1])) for k in range(n)]
+        ground, gsd = _ground_and_gsd(self.camera, uv, z)
+        finite = np.isfinite(ground).all(axis=1).tolist()
+        gx, gy = ground[:, 0].tolist(), ground[:, 1].tolist()
+        radius = (r_px * gsd).tolist()
         out = []
-        for k in range(len(arr)):
-            if not np.all(np.isfinite(ground[k])):
+        for k in range(n):
+            if not finite[k]:
                 continue
-            at_border, visible = flags[k]
-            out.append(Head(float(uv[k, 0]), float(uv[k, 1]), float(ground[k, 0]),
-                            float(ground[k, 1]), float(r_px[k] * gsd[k]),
-                            float(arr[k, 3]), float(r_px[k]), bool(at_border), float(visible)))
+            at_border, visible = cut[k]
+            out.append(Head(us[k], vs[k], gx[k], gy[k], radius[k], confs[k], rs[k],
+                            bool(at_border), float(visible)))
         return out
+
+
+def _ground_and_gsd(camera: CameraModel, uv: np.ndarray, plane_z: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``camera.pixel_to_ground(uv, plane_z)`` (n, 2, metres) and ``camera.metres_per_pixel(uv,
+    plane_z)`` (n,) from one ray batch: the ground sampling is the geometric mean of the
+    ground lengths of one-pixel steps along u and v (as ``CameraModel.metres_per_pixel``),
+    so the centres' own ground points are its first n rows. ``uv``: input-image px (n, 2)."""
+    n = len(uv)
+    g = camera.pixel_to_ground(np.concatenate((uv, uv + (1.0, 0.0), uv + (0.0, 1.0))), plane_z)
+    g0, gu, gv = g[:n], g[n:2 * n], g[2 * n:]
+    return g0, np.sqrt(np.linalg.norm(gu - g0, axis=1) * np.linalg.norm(gv - g0, axis=1))
 
 
 CONFIG_GROUPS: dict[str, type] = {**CAMERA_GROUPS, "detector": DetectorParams}

@@ -291,3 +291,24 @@ def test_a_young_plant_cut_by_the_border_is_reported_from_its_arc() -> None:
     assert h.at_border and abs(h.u - 20) < 4 and abs(h.v - 240) < 4
     assert 0.6 < h.visible_fraction < 0.8
     assert det.detect(frame(-25)).heads == []  # centre outside: 30 % visible
+
+
+def test_a_patch_darker_than_the_leaves_around_it_is_not_a_ball() -> None:
+    """The brightness rule: a ball is paler than its wrapper leaves, so brighter under the same
+    light; a candidate whose inner disc is darker than the leaf pixels of its ring (soil seen
+    through a gap, in the leaves' shadow) is refused, a brighter one is kept, and soil pixels
+    of the ring do not count as leaves."""
+    from lettuce_harvester.perception.detector import _Blob
+
+    det = LettuceDetector()
+    yy, xx = np.mgrid[0:240, 0:320]
+    disc = (xx - 160) ** 2 + (yy - 120) ** 2 <= 20 ** 2
+    veg = np.full((240, 320), 255, np.uint8)
+    blob = _Blob(160.0, 120.0, math.pi * 20 ** 2, 0.9, 0.95, 1.1, 1.0, False)
+    bright = np.where(disc, 150.0, 100.0).astype(np.float32)
+    assert not det._darker_than_its_leaves(bright, veg, blob)
+    dark = np.where(disc, 60.0, 100.0).astype(np.float32)
+    assert det._darker_than_its_leaves(dark, veg, blob)
+    soil_ring = np.where(disc, 60.0, 40.0).astype(np.float32)  # the ring is dark soil...
+    veg[~disc & ((xx - 160) ** 2 + (yy - 120) ** 2 > 22 ** 2)] = 0  # ...not leaves
+    assert not det._darker_than_its_leaves(soil_ring, veg, blob)  # too few leaf samples

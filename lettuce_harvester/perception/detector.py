@@ -126,6 +126,12 @@ def ball_score(small: np.ndarray, pale: np.ndarray,
 _RING_COS = np.cos(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
 _RING_SIN = np.sin(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
 """The 32 directions of ``LettuceDetector._ring_fraction``'s circle."""
+_grid = np.linspace(-1.0, 1.0, 7)
+_INNER = np.stack(np.meshgrid(_grid, _grid), axis=-1).reshape(-1, 2)
+_INNER = _INNER[np.hypot(_INNER[:, 0], _INNER[:, 1]) <= 1.0]
+_INNER_U, _INNER_V = _INNER[:, 0].copy(), _INNER[:, 1].copy()
+"""Sample points of the unit disc (29), for the mean brightness inside a ball."""
+del _grid, _INNER
 
 _LINE_T = np.linspace(0.0, 1.0, 16)
 """The 16 sample fractions along the segment between two peaks in ``LettuceDetector._peaks``."""
@@ -517,6 +523,9 @@ class LettuceDetector:
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
         for b, f in zip(blobs, local, strict=True):
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
+            if conf > 0.0 and self._darker_than_its_leaves(planes.hi, veg, b):
+                counts["rejected_dark"] = counts.get("rejected_dark", 0) + 1
+                conf = 0.0
             if b.at_border or b.occluded:
                 conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
             if conf >= (p.occluded_min_confidence if b.occluded else p.min_confidence):
@@ -804,6 +813,31 @@ class LettuceDetector:
             if hidden is not None:
                 return hidden
         return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
+
+    def _darker_than_its_leaves(self, bright: np.ndarray, veg: np.ndarray, b: _Blob) -> bool:
+        """A head ball is paler than its wrapper leaves, so under the same light it is brighter
+        than they are (in shade too: both are shaded); a patch darker than the leaves around
+        it is soil or litter seen through a gap in the canopy, in the leaves' shadow.
+        ``bright``: the brightest channel of the (illumination-normalised) work image; the
+        ball's inner disc (0.7 r) against the leaf pixels of its ring (see _ring_fraction)."""
+        hh, ww = bright.shape
+        r = math.sqrt(b.area / math.pi)
+
+        def sample(us: np.ndarray, vs: np.ndarray, leaves: bool) -> np.ndarray:
+            iu, iv = np.round(us).astype(int), np.round(vs).astype(int)
+            ok = (iu >= 0) & (iu < ww) & (iv >= 0) & (iv < hh)
+            iu, iv = iu[ok], iv[ok]
+            if leaves:
+                on = veg[iv, iu] > 0
+                iu, iv = iu[on], iv[on]
+            return bright[iv, iu]
+
+        inner = sample(b.u + 0.7 * r * _INNER_U, b.v + 0.7 * r * _INNER_V, False)
+        k = 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
+        ring = sample(b.u + k * r * _RING_COS, b.v + k * r * _RING_SIN, True)
+        if len(inner) == 0 or len(ring) < 8:
+            return False
+        return float(np.mean(inner)) < float(np.mean(ring))
 
     def _occluded(self, contour: np.ndarray, pixels: float, solidity: float,
                   veg: np.ndarray) -> _Blob | None:

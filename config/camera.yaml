@@ -43,7 +43,7 @@ camera_node:
       ball_fraction_max: 0.7
       min_circularity: 0.8
       min_solidity: 0.85
-      max_elongation: 1.45
+      max_elongation: 1.6
       min_leaf_ring: 0.6
       border_margin_px: 2
       border_min_visible: 0.5

@@ -208,7 +208,8 @@ class DetectorParams:
     min_circularity: float = param(0.80, "smallest 4 pi area / perimeter^2 of a ball's convex "
                                    "hull", 0.0, 1.0)
     min_solidity: float = param(0.85, "smallest area / convex-hull area of a ball", 0.0, 1.0)
-    max_elongation: float = param(1.45, "largest major/minor axis ratio of a ball", 1.0, 10.0)
+    max_elongation: float = param(1.6, "largest major/minor axis ratio of a ball (as seen: "
+                                  "a lit cap or a leaf over its edge elongates it)", 1.0, 10.0)
     min_leaf_ring: float = param(0.6, "smallest vegetation fraction in the ring around a ball",
                                  0.0, 1.0)
     plant_overlap_max: float = param(0.2, "one head per plant: two heads' plants (radius = "

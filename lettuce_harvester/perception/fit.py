@@ -256,7 +256,7 @@ MOVES: list[tuple[str, list[Callable[[DetectorParams], dict[str, Any]]]]] = [
                            for d in (-0.03, 0.03, 0.06)]),
     ("min_circularity", [_set("min_circularity", v) for v in (0.65, 0.72, 0.86)]),
     ("min_solidity", [_set("min_solidity", v) for v in (0.75, 0.8, 0.9)]),
-    ("max_elongation", [_set("max_elongation", v) for v in (1.3, 1.6, 1.8)]),
+    ("max_elongation", [_set("max_elongation", v) for v in (1.4, 1.8, 2.0)]),
     ("min_leaf_ring", [_set("min_leaf_ring", v) for v in (0.35, 0.45, 0.75)]),
     ("min_confidence", [_set("min_confidence", v) for v in (0.2, 0.4, 0.5)]),
     ("rosette_fallback", [lambda p: {"rosette_fallback": not p.rosette_fallback}]),

@@ -172,33 +172,32 @@ def _scores(condition: str) -> tuple[bench.Score, bench.Score]:
 
 
 # Measured on these frames (N_FRAMES = 5 per condition, seed 0) by the package's developers
-# with the detector of the issue-11 stop (illumination normalisation, border heads, parallax);
-# the cases and thresholds are the held-out author's, unchanged. Not strict: with about ten
-# heads per case one detection decides, and the OpenCV / numpy builds differ by one now and
-# then (numpy 1.26 on Jazzy vs 2 here); ``benchmarks/bench_detection_heldout.py`` gives the
-# numbers on 30 frames per condition.
+# with the detector of the second issue-11 stop (designed on two development worlds,
+# benchmarks/devset and devset2, not on these frames); the cases and thresholds are the
+# held-out author's, unchanged. Not strict: with about ten heads per case one detection
+# decides, and the OpenCV / numpy builds differ by one now and then (numpy 1.26 on Jazzy vs 2
+# here); ``benchmarks/bench_detection_heldout.py`` gives the numbers on 30 frames per
+# condition. The first stop's findings that now pass (recall on baseline_easy, border,
+# exposure, oblique; precision on weeds_clutter; recall above the baseline on border,
+# exposure, oblique) were taken off.
 XFAIL: dict[tuple[str, str], str] = {
-    ("recall", "baseline_easy"): "recall 0.909 (10/11)",
-    ("recall", "border"): "recall 0.750 (6/8)",
-    ("recall", "shadow"): "recall 0.545 (6/11) under low sun and shadow bands",
-    ("recall", "exposure"): "recall 0.875 (7/8) at exposure 0.4x-1.8x",
-    ("recall", "oblique"): "recall 0.818 (9/11), camera tilted 10-25 deg",
-    ("recall", "overcast"): "recall 0.818 (9/11)",
+    ("recall", "shadow"): "recall 0.818 (9/11) under low sun and shadow bands (was 0.545)",
+    ("recall", "overcast"): "recall 0.909 (10/11)",
     ("recall", "closed_canopy"): "recall 0.700 (14/20)",
     ("recall", "pale_centres"): "recall 0.818 (9/11)",
-    ("recall", "young"): "recall 0.800 (8/10)",
-    ("precision", "overcast"): "precision 0.900",
-    ("precision", "closed_canopy"): "precision 0.583",
-    ("precision", "weeds_clutter"): "precision 0.909",
-    # these two pass here (OpenCV 5.1, numpy 2.4: precision 1.000) and fail with the Jazzy
-    # build's OpenCV 4.11 / numpy 1.26 (0.875: 7 tp, 1 fp; the baseline's 1.000)
-    ("precision", "shadow"): "precision 0.875 with OpenCV 4.11 / numpy 1.26, 1.000 with 5.1 / 2.4",
+    ("recall", "young"): "recall 0.900 (9/10)",
+    ("precision", "overcast"): "precision 0.909 (10 tp, 1 fp)",
+    ("precision", "closed_canopy"): "precision 0.933 (14 tp, 1 fp; was 0.583)",
+    # the plants cut by the border that the rosette fallback now reports (recall 0.750 ->
+    # 1.000 here) bring two detections of heads the truth has less than half in the frame
+    ("precision", "border"): "precision 0.800 (8 tp, 2 fp)",
+    ("beats_precision", "border"): "detector precision 0.800 vs baseline 0.889",
+    # the first stop's measurement: 0.875 with OpenCV 4.11 / numpy 1.26, 1.000 with 5.1 / 2.4
+    ("precision", "shadow"): "precision 0.875 with OpenCV 4.11 / numpy 1.26 at the first "
+    "stop, 1.000 with 5.1 / 2.4",
     ("beats_precision", "shadow"): "detector precision 0.875 vs baseline 1.000 with OpenCV "
-    "4.11 / numpy 1.26 (1.000 vs 1.000 with 5.1 / 2.4)",
-    ("beats_recall", "border"): "detector recall 0.750 vs baseline 1.000",
-    ("beats_recall", "shadow"): "detector recall 0.545 vs baseline 0.909",
-    ("beats_recall", "exposure"): "detector recall 0.875 vs baseline 1.000",
-    ("beats_recall", "oblique"): "detector recall 0.818 vs baseline 1.000",
+    "4.11 / numpy 1.26 at the first stop (1.000 vs 1.000 with 5.1 / 2.4)",
+    ("beats_recall", "shadow"): "detector recall 0.818 vs baseline 0.909",
 }
 
 

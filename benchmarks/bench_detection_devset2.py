@@ -34,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.devset2.world import CONDITIONS, TruthHead, draw_truth, render
+from benchmarks.naive_baseline import detect_naive
 from lettuce_harvester.perception.detector import LettuceDetector, load_camera_config
 from lettuce_harvester.perception.evaluation import match
 
@@ -74,7 +75,10 @@ def run_one(job: tuple[str, int]) -> dict[str, Any]:
     t2 = time.perf_counter()
     uv = np.array([[h.u, h.v] for h in res.heads], float).reshape(-1, 2)
     sc = score_frame(uv, heads)
+    base_uv = np.array([[h.u, h.v] for h in detect_naive(image)], float).reshape(-1, 2)
+    base = score_frame(base_uv, heads)
     return {"condition": condition, "seed": seed, **sc, "detections": uv.tolist(),
+            "baseline": {k: base[k] for k in ("required", "detected", "matched", "errors_px")},
             "error": getattr(res, "error", None), "render_s": t1 - t0, "detect_s": t2 - t1}
 
 
@@ -111,6 +115,14 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "refused": sum(1 for r in rows if r["error"])}
 
 
+def with_baseline(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``summarise`` of the detector's rows, with the naive baseline's on the same frames
+    (``benchmarks/naive_baseline.py``) under ``"baseline"``."""
+    s = summarise(rows)
+    s["baseline"] = summarise([{**r["baseline"], "error": None} for r in rows])
+    return s
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line entry; prints the table, returns 0."""
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
@@ -132,20 +144,22 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
     table: dict[str, Any] = {}
     print(f"{'condition':<14} {'frames':>6} {'heads':>6} {'found':>6} {'match':>6} "
-          f"{'recall':>7} {'prec':>6} {'F1':>6} {'err px p50/p90':>15}")
+          f"{'recall':>7} {'prec':>6} {'F1':>6} {'err px p50/p90':>15} "
+          f"{'base R':>7} {'base P':>6}")
 
     def line(name: str, s: dict[str, Any]) -> None:
         e50, e90 = s["err_px_median"], s["err_px_p90"]
         err = "-" if e50 is None else f"{e50:.1f}/{e90:.1f}"
+        b = s["baseline"]
         print(f"{name:<14} {s['frames']:6d} {s['required']:6d} {s['detected']:6d} "
               f"{s['matched']:6d} {s['recall']:7.3f} {s['precision']:6.3f} {s['f1']:6.3f} "
-              f"{err:>15}")
+              f"{err:>15} {b['recall']:7.3f} {b['precision']:6.3f}")
 
     for c in a.conditions:
-        s = summarise([r for r in rows if r["condition"] == c])
+        s = with_baseline([r for r in rows if r["condition"] == c])
         table[c] = s
         line(c, s)
-    total = summarise(rows)
+    total = with_baseline(rows)
     table["total"] = total
     line("total", total)
     rs = sum(r["render_s"] for r in rows)

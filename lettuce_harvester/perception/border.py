@@ -135,6 +135,29 @@ def arc_points(contour: np.ndarray, width: int, height: int, margin_px: int
     return pts[keep, 0], pts[keep, 1]
 
 
+def outer_circle(xs: np.ndarray, ys: np.ndarray, start: tuple[float, float, float, float]
+                 ) -> tuple[tuple[float, float, float, float], np.ndarray] | None:
+    """The circle through the outer part of an outline, from a first fit ``start`` (u, v, r,
+    rms): a leaf over a ball's edge puts its own edge inside the ball's disc, so the circle is
+    refitted to the points not inside it until it stops growing (at most 4 times). Returns the
+    fit and the mask of the points it was fitted to, or None when too few are left."""
+    u, v, r, rms = start
+    x, y = xs.astype(float), ys.astype(float)
+    arc = np.ones(len(x), bool)
+    for _ in range(4):
+        arc = np.hypot(x - u, y - v) - r >= -max(1.0, 0.05 * r)
+        if arc.sum() < 12:
+            return None
+        got = fit_circle(x[arc], y[arc])
+        if got is None:
+            return None
+        grew = got[2] > r + 0.1
+        u, v, r, rms = got
+        if not grew:
+            break
+    return (u, v, r, rms), arc
+
+
 def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, margin_px: int,
                 fit: tuple[float, float, float] | None = None,
                 min_visible: float = 0.5) -> CutCircle | None:
@@ -190,21 +213,10 @@ def measure_occluded(contour: np.ndarray, area_px: float, min_visible: float = 0
     if got is None:
         return None
     u, v, r, rms = got
-    # the ball's edge is the outer part of the outline: the leaf's edge lies inside the disc.
-    # Refit to the points not inside the circle until it stops growing (at most 4 times).
-    arc = np.ones(len(pts), bool)
-    for _ in range(4):
-        signed = np.hypot(pts[:, 0] - u, pts[:, 1] - v) - r
-        arc = signed >= -max(1.0, 0.05 * r)
-        if arc.sum() < 12:
-            return None
-        got = fit_circle(pts[arc, 0], pts[arc, 1])
-        if got is None:
-            return None
-        if got[2] <= r + 0.1:
-            u, v, r, rms = got
-            break
-        u, v, r, rms = got
+    grown = outer_circle(pts[:, 0], pts[:, 1], got)
+    if grown is None:
+        return None
+    (u, v, r, rms), arc = grown
     if r <= 1.0:
         return None
     seen = area_px / (math.pi * r * r)

@@ -49,6 +49,7 @@ camera_node:
       border_min_visible: 0.5
       occluded_min_visible: 0.7
       occluded_min_confidence: 0.6
+      rim_min_contrast: 1.0
       rosette_fallback: true
       young_head_diameter_min_m: 0.10
       plant_overlap_max: 0.2

@@ -138,6 +138,41 @@ def test_small_pale_blobs_and_thin_lines_are_not_heads() -> None:
     assert [(round(h.u), round(h.v)) for h in res.heads] == [(320, 240)]
 
 
+
+def _shaded_ball(ring: bool) -> np.ndarray:
+    """A pale ball (r = 45 px at (320, 240)) on leaf texture whose lower half is shaded to
+    the leaves' colour (it fails the ball colour gates: only the lit cap, a half disc, is ball
+    mask); ``ring``: with the dark groove between ball and wrapper leaves around it."""
+    img = _disc_image([], 45)
+    rng = np.random.default_rng(1)
+    c, r = (320, 240), 45
+    if ring:
+        cv2.circle(img, c, r + 4, (15, 45, 20), 8, cv2.LINE_AA)
+    cv2.circle(img, c, r, (120, 212, 180), -1, cv2.LINE_AA)
+    yy, xx = np.mgrid[:480, :640]
+    low = (np.hypot(xx - c[0], yy - c[1]) <= r + 2) & (yy >= c[1])
+    shade = np.array((40, 120, 50)) + rng.normal(0, 14, (int(np.count_nonzero(low)), 3))
+    img[low] = np.clip(shade, 0, 255).astype(np.uint8)
+    return img
+
+
+def test_shaded_ball_is_found_by_its_outline_edge() -> None:
+    """A ball whose shaded half fails the colour gates leaves a half-disc cap (too elongated
+    for a ball); the circular groove around the ball puts the head at the ball's centre
+    (within 2 px). Without the groove (no circular edge), or on plain leaf texture, the rim
+    search adds nothing."""
+    res = LettuceDetector().detect(_shaded_ball(ring=True))
+    assert res.counts.get("rim") == 1
+    assert [(h.u, h.v) for h in res.heads] == [
+        (pytest.approx(320, abs=2), pytest.approx(240, abs=2))]
+    res = LettuceDetector().detect(_shaded_ball(ring=False))
+    assert res.heads == [] and "rim" not in res.counts
+    assert LettuceDetector().detect(_disc_image([], 45)).heads == []
+    # rim_min_contrast = 0 switches the search off
+    off = dataclasses.replace(DetectorParams(), rim_min_contrast=0.0)
+    assert LettuceDetector(off).detect(_shaded_ball(ring=True)).heads == []
+
+
 def test_weeds_only_frame_has_no_heads() -> None:
     """A frame with weeds, stones and straw but no lettuce reports nothing."""
     fld = Field(lettuce=np.array([[0.0, 5.0]]),

@@ -270,3 +270,120 @@ def fill_border_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
         fill[sl][labels[sl] == k] = 255
     fill = cv2.resize(fill, (w, h), interpolation=cv2.INTER_NEAREST)
     return cv2.bitwise_or(mask, fill)
+
+
+_RIM_N = 48
+_RIM_COS = np.cos(np.linspace(0.0, 2 * np.pi, _RIM_N, endpoint=False))
+_RIM_SIN = np.sin(np.linspace(0.0, 2 * np.pi, _RIM_N, endpoint=False))
+"""The 48 directions a rim circle is sampled in."""
+
+RIM_SHIFT = 1.0
+"""A rim circle's centre is at most this many blob radii from the blob's centroid (a lit cap
+lies on one side of its ball)."""
+RIM_MIN_COVERAGE = 0.55
+"""A rim circle must have edge support (a radial gradient stronger than the surroundings'
+mean gradient magnitude, the edge within 45 degrees of the circle's tangent) on at least
+this share of its circumference."""
+
+
+@dataclass(frozen=True)
+class RimCircle:
+    """The circle of a ball's outline edge: centre (u, v) and radius r (px); ``contrast``:
+    the mean radial gradient magnitude |g . n| on the circle over the mean gradient
+    magnitude around it (scale-free: an isotropic random texture gives 2 / pi = 0.64);
+    ``coverage``: the share of the circle where |g . n| exceeds that mean magnitude and the
+    edge runs within 45 degrees of the circle's tangent."""
+
+    u: float
+    v: float
+    r: float
+    contrast: float
+    coverage: float
+
+
+def rim_circle(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, u0: float, v0: float,
+               r0: float, r_max: float) -> RimCircle | None:
+    """The circle around a ball blob that best follows an image edge (the groove or shadow
+    between a head ball and its wrapper leaves), for a blob that shows only part of the ball
+    (its lit cap under directional light).
+
+    ``gx``, ``gy``: the gray image's gradients (Sobel, any gain); ``outline``: the blob's
+    outer contour (n, 1, 2) and (u0, v0), r0 its centroid and equivalent radius; r_max the
+    largest ball radius; all work-scale px. Circles with the centre within RIM_SHIFT r0 of
+    the centroid, radius in [r0, r_max], holding the blob (95 % of its outline within
+    r + 1 px), are scored by the mean radial gradient magnitude |g . n| at 48 points (the lit
+    side darkens outwards into the groove, the shaded side may brighten onto lit leaves);
+    coarse grid (r0 / 4 centre steps, 8 radii), then two halvings around the best. Returns
+    the best circle with coverage >= RIM_MIN_COVERAGE, or None. Deterministic.
+    """
+    h, w = gx.shape
+    if r_max <= r0 or r0 < 2.0:
+        return None
+    pts = outline.reshape(-1, 2).astype(np.float64)
+    if len(pts) > 48:
+        pts = pts[np.linspace(0, len(pts) - 1, 48).astype(int)]
+    # the texture level: mean gradient magnitude over the search window
+    ext = 0.5 * r0 + r_max + 2.0
+    x0, x1 = max(0, int(u0 - ext)), min(w, int(u0 + ext) + 1)
+    y0, y1 = max(0, int(v0 - ext)), min(h, int(v0 + ext) + 1)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return None
+    level = float(np.mean(np.abs(gx[y0:y1, x0:x1])) + np.mean(np.abs(gy[y0:y1, x0:x1])))
+    level *= math.pi / 4.0  # mean |g| of an isotropic field from mean |gx| + mean |gy|
+    if level <= 1e-6:
+        return None
+
+    def score(cu: np.ndarray, cv_: np.ndarray, r: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        us = cu[:, None] + r[:, None] * _RIM_COS
+        vs = cv_[:, None] + r[:, None] * _RIM_SIN
+        iu = np.clip(np.rint(us).astype(np.intp), 0, w - 1)
+        iv = np.clip(np.rint(vs).astype(np.intp), 0, h - 1)
+        inside = (us >= 0) & (us <= w - 1) & (vs >= 0) & (vs <= h - 1)
+        ex, ey = gx[iv, iu], gy[iv, iu]
+        d = np.where(inside, np.abs(ex * _RIM_COS + ey * _RIM_SIN), 0.0)
+        contrast = d.mean(axis=1) / level
+        # support: a strong edge running along the circle (within 45 degrees of its tangent)
+        coverage = ((d > level) & (2.0 * d * d >= ex * ex + ey * ey)).mean(axis=1)
+        dist = np.hypot(pts[None, :, 0] - cu[:, None], pts[None, :, 1] - cv_[:, None])
+        holds = (dist <= r[:, None] + 1.0).mean(axis=1) >= 0.95
+        return contrast, coverage, holds
+
+    step_c = 0.25 * r0
+    n_r = 8
+    step_r = (r_max - r0) / (n_r - 1)
+    off = np.arange(-4, 5) * step_c
+    cu, cv_, rr = np.meshgrid(u0 + off, v0 + off, r0 + np.arange(n_r) * step_r, indexing="ij")
+    cu, cv_, rr = cu.ravel(), cv_.ravel(), rr.ravel()
+    keep = np.hypot(cu - u0, cv_ - v0) <= RIM_SHIFT * r0 + 1e-9
+    cu, cv_, rr = cu[keep], cv_[keep], rr[keep]
+    best: tuple[float, float, float, float, float] | None = None
+    for level_i in range(3):
+        contrast, coverage, holds = score(cu, cv_, rr)
+        ok = holds & (coverage >= RIM_MIN_COVERAGE)
+        if ok.any():
+            k = int(np.argmax(np.where(ok, contrast, -1.0)))
+            if best is None or contrast[k] > best[3]:
+                best = (float(cu[k]), float(cv_[k]), float(rr[k]), float(contrast[k]),
+                        float(coverage[k]))
+        elif best is None:
+            k = int(np.argmax(np.where(holds, contrast, -1.0)))
+            if not holds[k]:
+                return None
+            best_c = (float(cu[k]), float(cv_[k]), float(rr[k]))
+        if level_i == 2:
+            break
+        step_c *= 0.5
+        step_r *= 0.5
+        bu, bv, br = best[:3] if best is not None else best_c
+        o = np.array([-1.0, 0.0, 1.0])
+        cu, cv_, rr = np.meshgrid(bu + o * step_c, bv + o * step_c,
+                                  np.clip(br + o * step_r, r0, r_max), indexing="ij")
+        cu, cv_, rr = cu.ravel(), cv_.ravel(), rr.ravel()
+        keep = np.hypot(cu - u0, cv_ - v0) <= RIM_SHIFT * r0 + 1e-9
+        cu, cv_, rr = cu[keep], cv_[keep], rr[keep]
+        if len(cu) == 0:
+            break
+    if best is None:
+        return None
+    return RimCircle(*best)

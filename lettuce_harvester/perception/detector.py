@@ -21,7 +21,11 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    ground for an oblique camera, ``oblique.py``), vegetation around the ball; this rejects
    weeds, stones, straw, glints and midribs. A ball cut by the image border is measured by a
    circle fitted to its visible arc (``border.py``) and reported, flagged ``at_border``,
-   when at least ``border_min_visible`` of it is in the image;
+   when at least ``border_min_visible`` of it is in the image. A whole blob failing the
+   shape checks (the lit cap of a ball shaded on one side) is replaced by the circle around
+   it that best follows an image edge (the ball's outline: ``border.rim_circle``), when that
+   edge is strong against the texture around it (``rim_min_contrast``); the other checks
+   then apply to that circle;
 5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
    head whose ball is hidden), outlined by soil, in a frame that is mostly soil, gives a head
    at its centre, with a lower confidence;
@@ -58,6 +62,7 @@ from .border import (
     fit_circle,
     measure_cut,
     measure_occluded,
+    rim_circle,
     roundness_of_ellipse,
 )
 from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
@@ -122,6 +127,10 @@ def ball_score(small: np.ndarray, pale: np.ndarray,
     wp, ws, wt = (float(w) for w in weights)
     return cv2.addWeighted(cv2.addWeighted(pale, wp, sat, ws, 0.0), 1.0, texture, wt, 0.0)
 
+
+RIM_SIGMA_PX = 1.5
+"""Gaussian smoothing (work-scale px) of the gray image before its gradients are taken for
+the rim search: the leaf texture's fine edges average out, the ball's outline does not."""
 
 _RING_COS = np.cos(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
 _RING_SIN = np.sin(np.linspace(0.0, 2 * np.pi, 32, endpoint=False))
@@ -230,6 +239,13 @@ class DetectorParams:
     occluded_min_confidence: float = param(0.6, "the confidence a ball measured as partly "
                                            "hidden by a leaf needs (pale leaf patches make "
                                            "such arcs too, at lower confidence)", 0.0, 1.0)
+    rim_min_contrast: float = param(1.0, "a ball blob failing the shape checks (a shaded "
+                                    "ball's lit cap) is measured by the circle around it "
+                                    "that follows the ball's outline edge (the groove "
+                                    "between ball and wrapper leaves) when the mean radial "
+                                    "gradient on that circle is at least this many times "
+                                    "the mean gradient magnitude around the blob (random "
+                                    "texture: 2 / pi = 0.64); 0 = never", 0.0, 10.0)
     rosette_fallback: bool = param(True, "detect head-sized round vegetation blobs that show "
                                    "no ball (open soil only)")
     young_head_diameter_min_m: float = param(0.10, "smallest young (ball-less) head the "
@@ -369,6 +385,8 @@ class _Blob:
     at_border: bool = False  # cut by the border, measured from its visible arc
     visible: float = 1.0  # share of the ball seen (inside the image, not under a leaf)
     occluded: bool = False  # partly under a leaf, measured from its outline's arc
+    outline: np.ndarray | None = field(default=None, compare=False, repr=False)  # image px
+    rim: bool = False  # measured by the edge circle around it (a shaded ball's lit cap)
 
 
 class LettuceDetector:
@@ -522,7 +540,15 @@ class LettuceDetector:
         cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
+        grads: tuple[np.ndarray, np.ndarray] | None = None
         for b, f in zip(blobs, local, strict=True):
+            if p.rim_min_contrast > 0.0 and self._fails_shape(b):
+                if grads is None:
+                    grads = self._gradients(small)
+                rim = self._rim(b, grads, veg, ball_r_max / f)
+                if rim is not None:
+                    b = rim
+                    counts["rim"] = counts.get("rim", 0) + 1
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
             if conf > 0.0 and self._darker_than_its_leaves(planes.hi, veg, b):
                 counts["rejected_dark"] = counts.get("rejected_dark", 0) + 1
@@ -813,7 +839,38 @@ class LettuceDetector:
             hidden = self._occluded(outline, pixels, solidity, veg)
             if hidden is not None:
                 return hidden
-        return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border)
+        return _Blob(cu, cv_, area, circ, solidity, elongation, ring, border, outline=outline)
+
+    def _fails_shape(self, b: _Blob) -> bool:
+        """A whole (not cut, not occluded) blob that the shape checks reject."""
+        p = self.params
+        if b.touches_border or b.at_border or b.occluded or b.outline is None:
+            return False
+        return (b.circularity < p.min_circularity or b.solidity < p.min_solidity
+                or b.elongation > p.max_elongation)
+
+    @staticmethod
+    def _gradients(small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sobel gradients (float32, x 8 gray levels per work-scale px) of the work image's
+        gray, smoothed by RIM_SIGMA_PX."""
+        gray = cv2.GaussianBlur(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), (0, 0), RIM_SIGMA_PX)
+        return (cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3),
+                cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3))
+
+    def _rim(self, b: _Blob, grads: tuple[np.ndarray, np.ndarray], veg: np.ndarray,
+             r_max: float) -> _Blob | None:
+        """A blob that fails the shape checks measured as the lit cap of a shaded ball: the
+        circle around it following the ball's outline edge (``border.rim_circle``), when that
+        edge's contrast is at least ``rim_min_contrast``; a round, solid blob of that circle
+        (its other checks, size, leaf ring and darkness, still apply). Work-scale px."""
+        assert b.outline is not None
+        c = rim_circle(grads[0], grads[1], b.outline, b.u, b.v, math.sqrt(b.area / math.pi),
+                       r_max)
+        if c is None or c.contrast < self.params.rim_min_contrast:
+            return None
+        ring = self._ring_fraction(veg, c.u, c.v, c.r)
+        return _Blob(c.u, c.v, math.pi * c.r * c.r, 1.0, 1.0, 1.0, ring, False,
+                     rim=True)
 
     def _darker_than_its_leaves(self, bright: np.ndarray, veg: np.ndarray, b: _Blob) -> bool:
         """A head ball is paler than its wrapper leaves, so under the same light it is brighter

@@ -301,13 +301,14 @@ class RimCircle:
     coverage: float
 
 
-def rim_circle(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, u0: float, v0: float,
-               r0: float, r_max: float) -> RimCircle | None:
+def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: float,
+               r_max: float, sigma_px: float = 1.5) -> RimCircle | None:
     """The circle around a ball blob that best follows an image edge (the groove or shadow
     between a head ball and its wrapper leaves), for a blob that shows only part of the ball
     (its lit cap under directional light).
 
-    ``gx``, ``gy``: the gray image's gradients (Sobel, any gain); ``outline``: the blob's
+    ``gray``: the (illumination-normalised) gray work image, uint8, whose gradients are
+    taken in the search window only (Gaussian ``sigma_px``, then Sobel); ``outline``: the blob's
     outer contour (n, 1, 2) and (u0, v0), r0 its centroid and equivalent radius; r_max the
     largest ball radius; all work-scale px. Circles with the centre within RIM_SHIFT r0 of
     the centroid, radius in [r0, r_max], holding the blob (95 % of its outline within
@@ -316,7 +317,7 @@ def rim_circle(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, u0: float, v
     coarse grid (r0 / 4 centre steps, 8 radii), then two halvings around the best. Returns
     the best circle with coverage >= RIM_MIN_COVERAGE, or None. Deterministic.
     """
-    h, w = gx.shape
+    h, w = gray.shape
     if r_max <= r0 or r0 < 2.0:
         return None
     pts = outline.reshape(-1, 2).astype(np.float64)
@@ -328,7 +329,17 @@ def rim_circle(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, u0: float, v
     y0, y1 = max(0, int(v0 - ext)), min(h, int(v0 + ext) + 1)
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    level = float(np.mean(np.abs(gx[y0:y1, x0:x1])) + np.mean(np.abs(gy[y0:y1, x0:x1])))
+    # the gradients in the window (grown by the kernels' reach: the same as the whole
+    # image's there), as arrays indexed by image px minus (px0, py0)
+    reach = round(3.0 * sigma_px) + 2
+    px0, py0 = max(0, int(u0 - ext) - reach), max(0, int(v0 - ext) - reach)
+    px1, py1 = min(w, int(u0 + ext) + 2 + reach), min(h, int(v0 + ext) + 2 + reach)
+    win = cv2.GaussianBlur(gray[py0:py1, px0:px1], (0, 0), sigma_px)
+    gx = cv2.Sobel(win, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(win, cv2.CV_32F, 0, 1, ksize=3)
+    ax, ay = x0 - px0, y0 - py0
+    level = float(np.mean(np.abs(gx[ay:ay + y1 - y0, ax:ax + x1 - x0]))
+                  + np.mean(np.abs(gy[ay:ay + y1 - y0, ax:ax + x1 - x0])))
     level *= math.pi / 4.0  # mean |g| of an isotropic field from mean |gx| + mean |gy|
     if level <= 1e-6:
         return None
@@ -337,8 +348,8 @@ def rim_circle(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, u0: float, v
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         us = cu[:, None] + r[:, None] * _RIM_COS
         vs = cv_[:, None] + r[:, None] * _RIM_SIN
-        iu = np.clip(np.rint(us).astype(np.intp), 0, w - 1)
-        iv = np.clip(np.rint(vs).astype(np.intp), 0, h - 1)
+        iu = np.clip(np.rint(us).astype(np.intp), px0, px1 - 1) - px0
+        iv = np.clip(np.rint(vs).astype(np.intp), py0, py1 - 1) - py0
         inside = (us >= 0) & (us <= w - 1) & (vs >= 0) & (vs <= h - 1)
         ex, ey = gx[iv, iu], gy[iv, iu]
         d = np.where(inside, np.abs(ex * _RIM_COS + ey * _RIM_SIN), 0.0)

@@ -540,12 +540,12 @@ class LettuceDetector:
         cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
-        grads: tuple[np.ndarray, np.ndarray] | None = None
+        gray: np.ndarray | None = None
         for b, f in zip(blobs, local, strict=True):
             if p.rim_min_contrast > 0.0 and self._fails_shape(b):
-                if grads is None:
-                    grads = self._gradients(small)
-                rim = self._rim(b, grads, veg, ball_r_max / f)
+                if gray is None:
+                    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+                rim = self._rim(b, gray, veg, ball_r_max / f)
                 if rim is not None:
                     b = rim
                     counts["rim"] = counts.get("rim", 0) + 1
@@ -849,23 +849,14 @@ class LettuceDetector:
         return (b.circularity < p.min_circularity or b.solidity < p.min_solidity
                 or b.elongation > p.max_elongation)
 
-    @staticmethod
-    def _gradients(small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sobel gradients (float32, x 8 gray levels per work-scale px) of the work image's
-        gray, smoothed by RIM_SIGMA_PX."""
-        gray = cv2.GaussianBlur(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), (0, 0), RIM_SIGMA_PX)
-        return (cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3),
-                cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3))
-
-    def _rim(self, b: _Blob, grads: tuple[np.ndarray, np.ndarray], veg: np.ndarray,
-             r_max: float) -> _Blob | None:
+    def _rim(self, b: _Blob, gray: np.ndarray, veg: np.ndarray, r_max: float) -> _Blob | None:
         """A blob that fails the shape checks measured as the lit cap of a shaded ball: the
         circle around it following the ball's outline edge (``border.rim_circle``), when that
         edge's contrast is at least ``rim_min_contrast``; a round, solid blob of that circle
         (its other checks, size, leaf ring and darkness, still apply). Work-scale px."""
         assert b.outline is not None
-        c = rim_circle(grads[0], grads[1], b.outline, b.u, b.v, math.sqrt(b.area / math.pi),
-                       r_max)
+        c = rim_circle(gray, b.outline, b.u, b.v, math.sqrt(b.area / math.pi), r_max,
+                       RIM_SIGMA_PX)
         if c is None or c.contrast < self.params.rim_min_contrast:
             return None
         ring = self._ring_fraction(veg, c.u, c.v, c.r)

@@ -314,7 +314,7 @@ def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: 
     the centroid, radius in [r0, r_max], holding the blob (95 % of its outline within
     r + 1 px), are scored by the mean radial gradient magnitude |g . n| at 48 points (the lit
     side darkens outwards into the groove, the shaded side may brighten onto lit leaves);
-    coarse grid (r0 / 4 centre steps, 8 radii), then two halvings around the best. Returns
+    coarse grid (r0 / 2 centre steps, 8 radii), then three halvings around the best. Returns
     the best circle with coverage >= RIM_MIN_COVERAGE, or None. Deterministic.
     """
     h, w = gray.shape
@@ -360,16 +360,16 @@ def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: 
         holds = (dist <= r[:, None] + 1.0).mean(axis=1) >= 0.95
         return contrast, coverage, holds
 
-    step_c = 0.25 * r0
+    step_c = 0.5 * r0
     n_r = 8
     step_r = (r_max - r0) / (n_r - 1)
-    off = np.arange(-4, 5) * step_c
+    off = np.arange(-2, 3) * step_c
     cu, cv_, rr = np.meshgrid(u0 + off, v0 + off, r0 + np.arange(n_r) * step_r, indexing="ij")
     cu, cv_, rr = cu.ravel(), cv_.ravel(), rr.ravel()
     keep = np.hypot(cu - u0, cv_ - v0) <= RIM_SHIFT * r0 + 1e-9
     cu, cv_, rr = cu[keep], cv_[keep], rr[keep]
     best: tuple[float, float, float, float, float] | None = None
-    for level_i in range(3):
+    for level_i in range(4):
         contrast, coverage, holds = score(cu, cv_, rr)
         ok = holds & (coverage >= RIM_MIN_COVERAGE)
         if ok.any():
@@ -382,7 +382,7 @@ def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: 
             if not holds[k]:
                 return None
             best_c = (float(cu[k]), float(cv_[k]), float(rr[k]))
-        if level_i == 2:
+        if level_i == 3:
             break
         step_c *= 0.5
         step_r *= 0.5

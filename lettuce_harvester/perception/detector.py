@@ -11,8 +11,9 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    contrast) than the wrapper leaves around it; ``ball_score`` combines the three (a linear
    discriminant), thresholded by Otsu over the vegetation (clamped), grown by hysteresis,
    opened to detach glints and midribs; only inside plants (vegetation with enclosed holes,
-   a ball-sized hole cut by the image border included); a neutral (whitish or clipped) pixel
-   brighter than its surroundings counts as ball colour there;
+   a ball-sized hole cut by the image border included, and for ball colour the convex hull
+   of a plant-sized blob: leaves that only half surround their ball); a neutral (whitish or
+   clipped) pixel brighter than its surroundings counts as ball colour where enclosed;
 3. splitting: components with more than one distance-transform peak are split (each pixel to
    the inscribed disc it lies deepest in: the distance-transform watershed for touching
    discs); a split part's centre comes from a circle fit to its share of the outline;
@@ -24,11 +25,18 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    when at least ``border_min_visible`` of it is in the image. A whole blob failing the
    shape checks (the lit cap of a ball shaded on one side) is replaced by the circle around
    it that best follows an image edge (the ball's outline: ``border.rim_circle``), when that
-   edge is strong against the texture around it (``rim_min_contrast``); the other checks
-   then apply to that circle;
-5. open-soil fallback: a head-sized, round vegetation blob without an accepted ball (a young
-   head whose ball is hidden), outlined by soil, in a frame that is mostly soil, gives a head
-   at its centre, with a lower confidence;
+   edge is strong against the texture around it (``rim_min_contrast``), or, too elongated
+   for a whole ball, by the circle through the outer part of its outline (a wrapper leaf
+   over its edge: ``border.measure_occluded``); the other checks then apply to that circle.
+   A candidate darker than the leaf pixels around it is refused (soil seen through a canopy
+   gap: a ball is paler, so brighter, than its own leaves); one head per plant: a smaller
+   candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or a
+   second one in a single-plant blob on open soil, is a wrapper leaf;
+5. open-soil fallback: a round vegetation blob from ``young_head_diameter_min_m`` up without
+   an accepted ball (a young head whose ball is hidden), outlined by soil, in a frame that is
+   mostly soil, gives a head at its centre, with a lower confidence; below heading size it
+   must be as round and solid as a ball (weeds' lobes are not); one cut by the image border
+   is measured by the circle of its visible arc, like a cut ball;
 6. centre by image moments, the ray through it intersected with the plane of the heads,
    ``z = head_height_m`` above the ground (set by the growth stage), giving the ground point
    below the head: a head seen near the image edge is displaced outwards by parallax

@@ -135,6 +135,14 @@ def arc_points(contour: np.ndarray, width: int, height: int, margin_px: int
     return pts[keep, 0], pts[keep, 1]
 
 
+def covers_arc(angles: np.ndarray) -> bool:
+    """Whether points at these angles (radians, seen from a circle's centre) cover at least
+    MIN_ARC_SHARE of the circle, counted in 36 bins of 10 degrees."""
+    bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
+                       minlength=36)
+    return bool(np.count_nonzero(bins) >= MIN_ARC_SHARE * 36)
+
+
 def outer_circle(xs: np.ndarray, ys: np.ndarray, start: tuple[float, float, float, float]
                  ) -> tuple[tuple[float, float, float, float], np.ndarray] | None:
     """The circle through the outer part of an outline, from a first fit ``start`` (u, v, r,
@@ -186,9 +194,7 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
     if vis < min_visible:
         return None
     angles = np.arctan2(ys - v, xs - u)
-    bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
-                       minlength=36)
-    if np.count_nonzero(bins) < MIN_ARC_SHARE * 36:
+    if not covers_arc(angles):
         return None
     fill = min(1.0, area_px / max(1e-9, vis * math.pi * r * r))
     roundness = max(0.0, 1.0 - 2.0 * rms / r)
@@ -225,9 +231,7 @@ def measure_occluded(contour: np.ndarray, area_px: float, min_visible: float = 0
     res = np.abs(np.hypot(pts[:, 0] - u, pts[:, 1] - v) - r)
     arc = res <= max(1.0, 2.5 * median(res[arc]))
     angles = np.arctan2(pts[arc, 1] - v, pts[arc, 0] - u)
-    bins = np.bincount(np.floor((angles + math.pi) / (2 * math.pi) * 36).astype(int) % 36,
-                       minlength=36)
-    if np.count_nonzero(bins) < MIN_ARC_SHARE * 36:
+    if not covers_arc(angles):
         return None
     return CutCircle(float(u), float(v), float(r), min(1.0, seen),
                      max(0.0, 1.0 - 2.0 * rms / r), 1.0)

@@ -120,8 +120,7 @@ def ball_features(small: np.ndarray, planes: Planes | None = None
     image's ``Planes`` if made already."""
     p = planes if planes is not None else Planes.of(small)
     sat = cv2.divide(p.hi - p.lo, p.hi + np.float32(8.0))
-    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
-    return sat, cv2.log(local_contrast(gray, 2) + np.float32(0.01))
+    return sat, cv2.log(local_contrast(p.gray, 2) + np.float32(0.01))
 
 
 def ball_score(small: np.ndarray, pale: np.ndarray,
@@ -548,12 +547,9 @@ class LettuceDetector:
         cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
-        gray: np.ndarray | None = None
         for b, f in zip(blobs, local, strict=True):
             if p.rim_min_contrast > 0.0 and self._fails_shape(b):
-                if gray is None:
-                    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
-                rim = self._rim(b, gray, veg, ball_r_max / f)
+                rim = self._rim(b, planes.gray, veg, ball_r_max / f)
                 if rim is not None:
                     b = rim
                     counts["rim"] = counts.get("rim", 0) + 1
@@ -568,18 +564,18 @@ class LettuceDetector:
                 cut.append((b.at_border, b.visible))
                 if b.at_border:
                     counts["at_border"] = counts.get("at_border", 0) + 1
-        if p.plant_overlap_max < 1.0:
-            keep = one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
-                                      p.ball_fraction_max, p.plant_overlap_max)
-            if len(keep) < len(heads):
-                counts["rejected_same_plant"] = len(heads) - len(keep)
-                heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
-        if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
-            keep = self._one_ball_per_plant_blob(veg, heads, gsd)
+        def keep_only(keep: list[int]) -> None:  # the others are on another head's plant
+            nonlocal heads, cut
             if len(keep) < len(heads):
                 counts["rejected_same_plant"] = (counts.get("rejected_same_plant", 0)
                                                  + len(heads) - len(keep))
                 heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
+
+        if p.plant_overlap_max < 1.0:
+            keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
+                                         p.ball_fraction_max, p.plant_overlap_max))
+        if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
+            keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
             for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts):
@@ -890,7 +886,7 @@ class LettuceDetector:
             return bright[iv, iu]
 
         inner = sample(b.u + 0.7 * r * _INNER_U, b.v + 0.7 * r * _INNER_V, False)
-        k = 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
+        k = self._ring_radius_factor
         ring = sample(b.u + k * r * _RING_COS, b.v + k * r * _RING_SIN, True)
         if len(inner) == 0 or len(ring) < 8:
             return False
@@ -918,12 +914,18 @@ class LettuceDetector:
                               self.params.head_height_m)
         return shape_map(jac @ np.diag([sx, sy]))
 
+    @property
+    def _ring_radius_factor(self) -> float:
+        """The leaf ring's radius over the ball's: halfway between the ball's edge (1) and the
+        nearest its plant's edge can be (1 / ball_fraction_max)."""
+        return 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
+
     def _ring_fraction(self, veg: np.ndarray, cu: float, cv_: float, r: float) -> float:
         """Vegetation fraction on a circle around (cu, cv_) (work-scale px) halfway between
         the ball's edge (r) and the nearest its plant's edge can be (r / ball_fraction_max):
         on the wrapper leaves, clear of their irregular tips; points outside the image are
         ignored."""
-        k = 0.5 * (1.0 + 1.0 / self.params.ball_fraction_max)
+        k = self._ring_radius_factor
         kr = k * r
         us = np.round(cu + kr * _RING_COS).astype(int)
         vs = np.round(cv_ + kr * _RING_SIN).astype(int)

@@ -23,11 +23,17 @@ class Planes:
     """The per-pixel colour planes every cue of one BGR uint8 image is computed from, made at
     most once per frame: the channels as uint8 (``b8``, ``g8``, ``r8``) and, on first use, as
     float32 (``b``, ``g``, ``r``, intensity units 0..255), their sum ``total`` and their
-    largest and smallest value ``hi``, ``lo``. Sums, maxima and minima of integers are exact,
-    so a cue computed from these equals the same cue computed from the image."""
+    largest and smallest value ``hi``, ``lo``, and its uint8 ``gray`` (OpenCV's BGR2GRAY).
+    Sums, maxima and minima of integers are exact, so a cue computed from these equals the
+    same cue computed from the image."""
 
     def __init__(self, image_bgr: np.ndarray) -> None:
+        self.image = image_bgr
         self.b8, self.g8, self.r8 = cv2.split(image_bgr)
+
+    @cached_property
+    def gray(self) -> np.ndarray:
+        return cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY)
 
     @classmethod
     def of(cls, image_bgr: np.ndarray) -> Planes:

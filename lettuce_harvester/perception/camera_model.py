@@ -231,11 +231,18 @@ class CameraModel:
 
         The geometric mean of the ground lengths of one-pixel steps along u and v.
         """
+        return self.ground_and_metres_per_pixel(uv, plane_z)[1]
+
+    def ground_and_metres_per_pixel(self, uv: np.ndarray, plane_z: float = 0.0
+                                    ) -> tuple[np.ndarray, np.ndarray]:
+        """``pixel_to_ground(uv, plane_z)`` (n, 2, metres) and ``metres_per_pixel(uv,
+        plane_z)`` (n,) from one batch of rays: the pixels' own ground points are the first
+        rows of the ground sampling's."""
         p = np.asarray(uv, dtype=float).reshape(-1, 2)
         n = len(p)
         g = self.pixel_to_ground(np.concatenate((p, p + (1.0, 0.0), p + (0.0, 1.0))), plane_z)
         g0, gu, gv = g[:n], g[n:2 * n], g[2 * n:]
-        return np.sqrt(np.linalg.norm(gu - g0, axis=1) * np.linalg.norm(gv - g0, axis=1))
+        return g0, np.sqrt(np.linalg.norm(gu - g0, axis=1) * np.linalg.norm(gv - g0, axis=1))
 
     def footprint(self, plane_z: float = 0.0) -> np.ndarray:
         """The image corners (4, 2) on the ground (metres): top-left, top-right, bottom-right,

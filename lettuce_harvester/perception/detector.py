@@ -1074,7 +1074,7 @@ class LettuceDetector:
         if self.camera is None:  # calibration-free: pixels only
             return [Head(us[k], vs[k], math.nan, math.nan, math.nan, confs[k], rs[k],
                          bool(cut[k][0]), float(cut[k][1])) for k in range(n)]
-        ground, gsd = _ground_and_gsd(self.camera, uv, z)
+        ground, gsd = self.camera.ground_and_metres_per_pixel(uv, z)
         finite = np.isfinite(ground).all(axis=1).tolist()
         gx, gy = ground[:, 0].tolist(), ground[:, 1].tolist()
         radius = (r_px * gsd).tolist()
@@ -1086,18 +1086,6 @@ class LettuceDetector:
             out.append(Head(us[k], vs[k], gx[k], gy[k], radius[k], confs[k], rs[k],
                             bool(at_border), float(visible)))
         return out
-
-
-def _ground_and_gsd(camera: CameraModel, uv: np.ndarray, plane_z: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """``camera.pixel_to_ground(uv, plane_z)`` (n, 2, metres) and ``camera.metres_per_pixel(uv,
-    plane_z)`` (n,) from one ray batch: the ground sampling is the geometric mean of the
-    ground lengths of one-pixel steps along u and v (as ``CameraModel.metres_per_pixel``),
-    so the centres' own ground points are its first n rows. ``uv``: input-image px (n, 2)."""
-    n = len(uv)
-    g = camera.pixel_to_ground(np.concatenate((uv, uv + (1.0, 0.0), uv + (0.0, 1.0))), plane_z)
-    g0, gu, gv = g[:n], g[n:2 * n], g[2 * n:]
-    return g0, np.sqrt(np.linalg.norm(gu - g0, axis=1) * np.linalg.norm(gv - g0, axis=1))
 
 
 CONFIG_GROUPS: dict[str, type] = {**CAMERA_GROUPS, "detector": DetectorParams}

@@ -682,18 +682,6 @@ class LettuceDetector:
         cv2.drawContours(crop, [cnt], -1, 255, -1, offset=(-x0, -y0))
         return x0, y0, crop
 
-    @staticmethod
-    def _components(mask: np.ndarray, pad: int = 2, min_area: float = -math.inf
-                    ) -> list[tuple[int, int, np.ndarray, float, tuple[int, int, int, int]]]:
-        """Outer contours of a uint8 mask (contour area >= ``min_area`` px) as filled crops
-        (holes filled): a list of (x0, y0, crop, contour area px, bounding box x, y, w, h),
-        work-scale pixels."""
-        out = []
-        for cnt, area, box in LettuceDetector._outlines(mask, min_area):
-            x0, y0, crop = LettuceDetector._crop(cnt, box, mask.shape, pad)
-            out.append((x0, y0, crop, area, box))
-        return out
-
     def _split_and_measure(self, mask: np.ndarray, veg: np.ndarray, r_min_px: float,
                            counts: dict[str, int]) -> list[_Blob]:
         min_area = 0.5 * math.pi * r_min_px * r_min_px

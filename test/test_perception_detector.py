@@ -173,6 +173,61 @@ def test_shaded_ball_is_found_by_its_outline_edge() -> None:
     assert LettuceDetector(off).detect(_shaded_ball(ring=True)).heads == []
 
 
+def _pale_inner_leaves(seed: int) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Two plants in soft light (r = 94 px, 0.15 m): dark outer leaves, crinkled inner wrapper
+    leaves (r = 72 px) nearly as pale as the smooth ball (r = 35 px) set 14 px off the
+    plant's centre. Ball mask and inner leaves join into one blob too large for a ball.
+    Returns the image and the balls' centres (px)."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((480, 640, 3), np.float32)
+    img[:] = (60, 90, 120)
+    crinkle = 2.0 * cv2.GaussianBlur(rng.normal(0, 6, (480, 640)).astype(np.float32),
+                                     (0, 0), 1.0)
+    yy, xx = np.mgrid[:480, :640]
+    balls = []
+    for cx in (170, 470):
+        d_plant = np.hypot(xx - cx, yy - 240)
+        d_ball = np.hypot(xx - cx - 12, yy - 232)
+        img[d_plant <= 94] = (40, 120, 50)
+        inner = (d_plant <= 72) & (d_ball > 35)
+        img[inner] = (115, 190, 145)
+        img[inner] += crinkle[inner, None]
+        img[d_ball <= 35] = (150, 225, 185)
+        balls.append((cx + 12, 232))
+    img += rng.normal(0, 2, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), balls
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ball_joined_by_pale_inner_leaves_is_found_at_its_own_centre(seed: int) -> None:
+    """In soft light the inner wrapper leaves join the ball in the ball mask (a blob too large
+    for a ball); the palest part of that blob is the ball: each head is reported within 3 px
+    of its ball's centre, not at the plant's centre 14 px away (where the ball-less plant
+    fallback put it before)."""
+    img, balls = _pale_inner_leaves(seed)
+    res = LettuceDetector().detect(img)
+    assert res.counts.get("paler_core", 0) >= 2
+    got = sorted((h.u, h.v) for h in res.heads)
+    assert len(got) == 2
+    for (u, v), (bu, bv) in zip(got, balls, strict=True):
+        assert np.hypot(u - bu, v - bv) <= 3.0
+
+
+def test_touching_plants_in_one_leaf_blob_keep_both_heads() -> None:
+    """On open soil two small plants whose leaves touch make one convex vegetation blob; the
+    one-ball-per-plant-blob rule drops only a candidate within the larger ball's largest
+    plant (ball radius / ball_fraction_min), so the other plant's head 70 px away is kept and
+    a wrapper-leaf patch 20 px from the ball is not."""
+    det = LettuceDetector()
+    veg = np.zeros((240, 320), np.uint8)
+    cv2.circle(veg, (120, 120), 34, 255, -1)
+    cv2.circle(veg, (165, 120), 34, 255, -1)  # 45 px apart: one convex blob of two plants
+    ball, other, patch = (110.0, 120.0, 13.0, 0.8), (175.0, 120.0, 12.0, 0.7), \
+        (110.0, 140.0, 6.0, 0.5)
+    gsd = det._gsd_centre * 2.0  # work scale: half the 640 px frame
+    assert det._one_ball_per_plant_blob(veg, [ball, other, patch], gsd) == [0, 1]
+
+
 def test_weeds_only_frame_has_no_heads() -> None:
     """A frame with weeds, stones and straw but no lettuce reports nothing."""
     fld = Field(lettuce=np.array([[0.0, 5.0]]),

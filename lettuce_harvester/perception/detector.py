@@ -28,10 +28,13 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    edge is strong against the texture around it (``rim_min_contrast``), or, too elongated
    for a whole ball, by the circle through the outer part of its outline (a wrapper leaf
    over its edge: ``border.measure_occluded``); the other checks then apply to that circle.
+   A blob too large for a ball (pale inner wrapper leaves joined to it in soft light) is
+   replaced by its palest parts (Otsu's threshold of the ball score over the blob).
    A candidate darker than the leaf pixels around it is refused (soil seen through a canopy
    gap: a ball is paler, so brighter, than its own leaves); one head per plant: a smaller
    candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or a
-   second one in a single-plant blob on open soil, is a wrapper leaf;
+   second one in a single-plant blob on open soil within the larger ball's largest plant
+   (ball radius / ``ball_fraction_min``), is a wrapper leaf;
 5. open-soil fallback: a round vegetation blob from ``young_head_diameter_min_m`` up without
    an accepted ball (a young head whose ball is hidden), outlined by soil, in a frame that is
    mostly soil, gives a head at its centre, with a lower confidence; below heading size it
@@ -86,7 +89,9 @@ from .segmentation import (
     green_minimum_mask,
     local_contrast,
     open_close,
+    otsu_level,
     threshold_clamped,
+    to_uint8,
 )
 
 LOG = logging.getLogger(__name__)
@@ -148,6 +153,10 @@ _INNER = _INNER[np.hypot(_INNER[:, 0], _INNER[:, 1]) <= 1.0]
 _INNER_U, _INNER_V = _INNER[:, 0].copy(), _INNER[:, 1].copy()
 """Sample points of the unit disc (29), for the mean brightness inside a ball."""
 del _grid, _INNER
+
+PALER_CORE_ROUNDS = 3
+"""How many times a ball-mask blob too large for a ball is split at Otsu's threshold of its
+ball score (``LettuceDetector._paler_core``)."""
 
 _LINE_T = np.linspace(0.0, 1.0, 16)
 """The 16 sample fractions along the segment between two peaks in ``LettuceDetector._peaks``."""
@@ -547,7 +556,14 @@ class LettuceDetector:
         cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
+        cores: list[tuple[_Blob, float]] = []
         for b, f in zip(blobs, local, strict=True):
+            if b.outline is not None and b.area > math.pi * (ball_r_max / f) ** 2:
+                cores += [(c, f) for c in self._paler_core(b, veg, ball_r_min / f,
+                                                             ball_r_max / f)]
+        if cores:
+            counts["paler_core"] = len(cores)
+        for b, f in [*zip(blobs, local, strict=True), *cores]:
             if p.rim_min_contrast > 0.0 and self._fails_shape(b):
                 rim = self._rim(b, planes.gray, veg, ball_r_max / f)
                 if rim is not None:
@@ -645,6 +661,7 @@ class LettuceDetector:
         score = ball_score(small, pale, p.ball_score_weights, planes)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
+        self._score, self._score_threshold = score, thr
         core = (score > np.float32(thr)) & colour_ok & inside
         mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
@@ -855,6 +872,47 @@ class LettuceDetector:
         return _Blob(c.u, c.v, math.pi * c.r * c.r, 1.0, 1.0, 1.0, ring, False,
                      rim=True)
 
+    def _paler_core(self, b: _Blob, veg: np.ndarray, r_min: float, r_max: float
+                    ) -> list[_Blob]:
+        """The parts of a blob too large for a ball that score higher than the rest of it: in
+        soft light the inner wrapper leaves are nearly as pale and smooth as the ball and join
+        it in the ball mask, but the ball is still the palest part of its plant. Otsu's
+        threshold of the ball score over the blob's own pixels above the mask's threshold
+        (not the rim the mask grew into), the part above it opened; repeated (at most
+        PALER_CORE_ROUNDS times) on a part still larger than a ball. The parts are measured
+        and their other checks apply as to any blob. Work-scale px."""
+        assert b.outline is not None
+        x, y, bw, bh = cv2.boundingRect(b.outline)
+        x0, y0, region = self._crop(b.outline, (x, y, bw, bh), veg.shape, pad=0)
+        score = self._score[y0:y0 + region.shape[0], x0:x0 + region.shape[1]]
+        # without the rim the hysteresis grew into (below the mask's threshold)
+        region = _u8((region > 0) & (score > np.float32(self._score_threshold)))
+        k = max(1, round(0.5 * r_min))
+        min_area = 0.5 * math.pi * r_min * r_min
+        out: list[_Blob] = []
+        todo = [region]
+        for _ in range(PALER_CORE_ROUNDS):
+            regions, todo = todo, []
+            for reg in regions:
+                level = otsu_level(to_uint8(score, -1.0, 2.0), reg)
+                core = _u8((score > np.float32(-1.0 + (level + 0.5) * 3.0 / 255.0))
+                           & (reg > 0))
+                for cnt, area, box in self._outlines(open_close(core, k, 0), min_area):
+                    part = np.zeros_like(core)
+                    cv2.drawContours(part, [cnt], -1, 255, -1)
+                    if area > math.pi * r_max * r_max:
+                        todo.append(part)
+                        continue
+                    bx, by, cw, ch = box
+                    blob = self._measure(part, veg, x0, y0, None,
+                                         cnt + np.array([x0, y0], np.int32),
+                                         (bx + x0, by + y0, cw, ch))
+                    if blob is not None:
+                        out.append(blob)
+            if not todo:
+                break
+        return out
+
     def _darker_than_its_leaves(self, bright: np.ndarray, veg: np.ndarray, b: _Blob) -> bool:
         """A head ball is paler than its wrapper leaves, so under the same light it is brighter
         than they are (in shade too: both are shaded); a patch darker than the leaves around
@@ -973,7 +1031,8 @@ class LettuceDetector:
         for k, (u, v, _, _) in enumerate(heads):
             lab = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
             groups.setdefault(lab, []).append(k)
-        plant_area_max = math.pi * (0.5 * p.head_diameter_max_m / gsd) ** 2 * 1.2
+        plant_r_max = 0.5 * p.head_diameter_max_m / gsd
+        plant_area_max = math.pi * plant_r_max ** 2 * 1.2
         drop: set[int] = set()
         for lab, members in groups.items():
             if lab == 0 or len(members) < 2 or stats[lab, cv2.CC_STAT_AREA] > plant_area_max:
@@ -986,7 +1045,11 @@ class LettuceDetector:
             if hull <= 0 or stats[lab, cv2.CC_STAT_AREA] / hull < p.min_solidity:
                 continue  # a waist: two plants touching
             best = max(members, key=lambda k: heads[k][2])
-            drop.update(k for k in members if k != best)
+            bu, bv, br, _ = heads[best]
+            # the largest plant its ball can have: a patch farther out is on another plant
+            reach = min(br / p.ball_fraction_min, plant_r_max)
+            drop.update(k for k in members if k != best
+                        and math.hypot(heads[k][0] - bu, heads[k][1] - bv) < reach)
         return [k for k in range(len(heads)) if k not in drop]
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],

@@ -113,8 +113,9 @@ def develop(radiance_rgb: np.ndarray, p: Pipeline, illum_rgb: np.ndarray,
     grey = bgr.mean(axis=2, keepdims=True)
     bgr = grey + (bgr - grey) * p.saturation
     x = np.clip(bgr, 0, None)
-    x = x * (1 + x / 6.0) / (1 + x)  # soft shoulder
-    x = x / (1.0 * (1 + 1 / 6.0) / 2.0)
+    knee = 0.8  # linear up to the knee, then a short shoulder into clipping
+    over = np.clip(x - knee, 0, None)
+    x = np.where(x > knee, knee + (1 - knee) * (1 - np.exp(-over / (1 - knee))), x)
     x = np.clip(x, 0, 1)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     out = srgb * 255.0

@@ -381,7 +381,7 @@ def mature_plant(rng: np.random.Generator, var: Variety, x: float, y: float, pla
     # frame leaves
     nf = int(rng.integers(var.n_frame[0], var.n_frame[1] + 1))
     if spread:
-        nf = int(nf * 1.5)
+        nf = int(nf * 1.35)
     if detail < 1:
         nf = max(5, nf // 2)
     phi = rng.uniform(0, 2 * np.pi) + GOLDEN * np.arange(nf) + rng.normal(0, 0.2, nf)

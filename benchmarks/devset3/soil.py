@@ -18,7 +18,7 @@ import numpy as np
 from .noise import lookup as _lookup
 from .noise import sample
 
-RES = 0.0015
+RES = 0.0017
 """Texel size, m."""
 
 SOILS = ("peat", "sandy", "loam", "wet_clay", "residue")

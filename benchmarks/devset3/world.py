@@ -48,7 +48,7 @@ CONDITIONS: tuple[str, ...] = (
 SUPERSAMPLE = 1.0
 """Render scale before the area downsampling to the output size."""
 
-SHADOW_TEXEL = 0.0024
+SHADOW_TEXEL = 0.0028
 """Texel of the sun's shadow map, m."""
 
 SUN_HALF_ANGLE = math.radians(0.27)
@@ -127,7 +127,7 @@ def _setup(condition: str, rng: np.random.Generator) -> Setup:
     s.soil = str(rng.choice(SOILS))
     p = s.pipeline
     p.exposure = float(np.exp(rng.normal(0, 0.12)))
-    p.ae_target = rng.uniform(0.13, 0.19)
+    p.ae_target = rng.uniform(0.14, 0.21)
     p.motion_px = rng.uniform(0, 2.5)
     p.motion_lateral_px = rng.normal(0, 0.5)
     p.psf_sigma = rng.uniform(0.45, 0.8)
@@ -620,6 +620,9 @@ def _leaf_shading(mesh: Mesh, leaves: pl.Leaves, r: Raster, attrs: np.ndarray,
     mid = np.exp(-(across / np.maximum(mw, 3e-4)) ** 2) * d["midrib_c"][lf]
     warp = sample("fbm", along * 60 + seed, across * 60 + seed * 1.3, 1.0)
     warp2 = sample("fbm", along * 45 - seed, across * 45 + seed * 0.3, 1.0)
+    m1 = sample("fbm", along * 25 + seed * 2.1, across * 25 + seed, 1.0)
+    m2 = 0.6 * warp2 + 0.4 * warp  # mottling at 2-3 cm
+
     sp = d["vein_sp"][lf]
     # vein coordinates: lateral veins leave the midrib towards the tip, curving outwards and
     # spreading apart towards the margin; one unit of q per vein
@@ -634,8 +637,7 @@ def _leaf_shading(mesh: Mesh, leaves: pl.Leaves, r: Raster, attrs: np.ndarray,
     crease = np.exp(-(cell / 0.25) ** 2) * d["vein_c"][lf] * 0.6 * (1 - 0.5 * a_t)
     col = col + (vein_col - col) * np.clip(0.85 * mid + 0.35 * vein + 0.3 * crease, 0, 1)[
         :, None]
-    m1 = sample("fbm", along * 25 + seed * 2.1, across * 25 + seed, 1.0)
-    m2 = sample("fbm", along * 40 + seed * 0.7, across * 40 - seed, 1.0)
+
     grain = sample("fine", along * 600 + seed, across * 600, 1.0)
     col = col * np.exp(0.09 * m1 + 0.035 * grain)[:, None]
     col[:, 1] *= np.exp(0.04 * m2)
@@ -645,9 +647,12 @@ def _leaf_shading(mesh: Mesh, leaves: pl.Leaves, r: Raster, attrs: np.ndarray,
     col = col + (d["edge_col"][lf] - col) * edge * 0.8
     burn = d["burn"][lf] * _smooth(np.abs(t), 0.85, 0.97) * _smooth(s, 0.5, 0.8)
     col = col + (np.float32([0.07, 0.045, 0.02]) - col) * burn[:, None]
-    splash = (d["splash"][lf] * _smooth(-pts[:, 2], -0.05, -0.01)
-              * _smooth(sample("fine", along * 300 + seed, across * 300, 1.0), 1.3, 2.2))
-    col = col + (soil_col[None, :] - col) * np.clip(splash, 0, 1)[:, None]
+    low = np.flatnonzero((pts[:, 2] < 0.05) & (d["splash"][lf] > 0))  # soil splash
+    if len(low):
+        splash = (d["splash"][lf[low]] * _smooth(-pts[low, 2], -0.05, -0.01)
+                  * _smooth(sample("fine", along[low] * 300 + seed[low], across[low] * 300,
+                                   1.0), 1.3, 2.2))
+        col[low] += (soil_col[None, :] - col[low]) * np.clip(splash, 0, 1)[:, None]
     col = np.where(back[:, None], col * 1.2 + 0.01, col)
     # normal: blisters of the lamina between the lateral veins (savoy), broad undulation
     amp = (d["crinkle"][lf] * (1.0 - 1.5 * backf)

@@ -154,6 +154,14 @@ _INNER_U, _INNER_V = _INNER[:, 0].copy(), _INNER[:, 1].copy()
 """Sample points of the unit disc (29), for the mean brightness inside a ball."""
 del _grid, _INNER
 
+CLIPPED = 250
+"""A channel at or above this (0..255, before illumination normalisation) is clipped by the
+sensor: that pixel's r/g is not its colour's (``LettuceDetector._blanched`` ignores it)."""
+
+BLANCHED_WINDOW = 8.0
+"""Side of the box (in smallest ball radii) over which the leaves' mean r/g and brightness are
+taken for ``LettuceDetector._blanched``: about one plant."""
+
 PALER_CORE_ROUNDS = 3
 """How many times a ball-mask blob too large for a ball is split at Otsu's threshold of its
 ball score (``LettuceDetector._paler_core``)."""
@@ -242,6 +250,12 @@ class DetectorParams:
                                      "most this share of the sum of their radii, so a ball "
                                      "candidate nearer to a larger one lies on that head's "
                                      "wrapper leaves and is dropped; 1 = off", 0.0, 1.0)
+    blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r/g is this much above "
+                                      "the mean r/g of the leaves around it (about a "
+                                      "plant) and that is brighter than they are is ball "
+                                      "pixel (a blanched heart, whatever its saturation or "
+                                      "texture: yellow and cream hearts); 0 = off (the "
+                                      "default; detect-fit tries 0.05-0.12)", 0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
     border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
@@ -535,6 +549,8 @@ class LettuceDetector:
         gsd = self._gsd_centre * sx  # metres per work-scale pixel (image centre)
         ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
         ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
+        # a channel at the sensor's limit: that pixel's colour ratios are not its colour's
+        clipped = cv2.max(cv2.max(small[:, :, 0], small[:, :, 1]), small[:, :, 2]) >= CLIPPED
         if p.normalise_illumination:
             small = normalise_illumination(small, 4.0 * ball_r_max)
             t = lap("illumination", t)
@@ -546,7 +562,7 @@ class LettuceDetector:
         t = lap("vegetation", t)
 
         around = REFERENCE_LEVEL if p.normalise_illumination else None
-        balls = self._ball_mask(small, veg, ball_r_min, around, planes)
+        balls = self._ball_mask(small, veg, ball_r_min, around, planes, clipped)
         t = lap("ball_mask", t)
 
         blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
@@ -629,7 +645,8 @@ class LettuceDetector:
         return open_close(_u8(plant), 1, 1)
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
-                   around: float | None = None, planes: Planes | None = None) -> np.ndarray:
+                   around: float | None = None, planes: Planes | None = None,
+                   clipped: np.ndarray | None = None) -> np.ndarray:
         """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
         between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
         core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
@@ -663,16 +680,43 @@ class LettuceDetector:
                                 (veg > 0) & colour_ok)
         self._score, self._score_threshold = score, thr
         core = (score > np.float32(thr)) & colour_ok & inside
+        blanched = self._blanched(pale, veg, planes, r_min_px) & inside
+        if clipped is not None:
+            blanched &= ~clipped
+        core |= blanched
         mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
         # hysteresis: grow the core into weaker ball pixels (a ball half in shadow or half
         # saturated scores unevenly), at most grow_px pixels, then cut thin leaks again
-        weak = _u8((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside)
+        weak = _u8(((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside)
+                   | blanched)
         cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         for _ in range(max(1, round(0.6 * r_min_px))):
             mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
         return open_close(mask, k, 0)
+
+    def _blanched(self, pale: np.ndarray, veg: np.ndarray, planes: Planes,
+                  r_min_px: float) -> np.ndarray:
+        """Pixels of a blanched heart (bool): r/g at least ``blanched_ratio_min`` above the
+        mean r/g of the vegetation around it and brighter than that vegetation (box of
+        BLANCHED_WINDOW smallest ball radii, about a plant), below ``pale_ratio_max`` and
+        greener than blue. A head's inner leaves grow in the dark and hold less chlorophyll
+        than its wrapper leaves, so they are paler and redder against them whatever their own
+        shade (white, cream, yellow or pale green), saturation or crinkle, which the ball
+        score's fixed weights assume. ``pale``: r / (g + 8); all work-scale."""
+        p = self.params
+        if p.blanched_ratio_min <= 0.0:
+            return np.zeros(pale.shape, bool)
+        k = max(3, round(BLANCHED_WINDOW * r_min_px) | 1)
+        bright = planes.hi
+        leaf = (veg > 0).astype(np.float32)
+        share = np.maximum(cv2.blur(leaf, (k, k)), np.float32(1e-3))
+        around = cv2.divide(cv2.blur(cv2.multiply(pale, leaf), (k, k)), share)
+        light = cv2.divide(cv2.blur(cv2.multiply(bright, leaf), (k, k)), share)
+        return ((cv2.subtract(pale, around) > np.float32(p.blanched_ratio_min))
+                & (bright > light) & (pale < np.float32(p.pale_ratio_max))
+                & (planes.g8 > planes.b8) & (veg > 0))
 
     @staticmethod
     def _outlines(mask: np.ndarray, min_area: float = -math.inf

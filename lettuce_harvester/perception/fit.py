@@ -260,6 +260,7 @@ MOVES: list[tuple[str, list[Callable[[DetectorParams], dict[str, Any]]]]] = [
     ("min_leaf_ring", [_set("min_leaf_ring", v) for v in (0.35, 0.45, 0.75)]),
     ("min_confidence", [_set("min_confidence", v) for v in (0.2, 0.4, 0.5)]),
     ("rosette_fallback", [lambda p: {"rosette_fallback": not p.rosette_fallback}]),
+    ("blanched_ratio_min", [_set("blanched_ratio_min", v) for v in (0.0, 0.05, 0.08, 0.12)]),
 ]
 """The coordinate-descent moves: per parameter (or pair), the candidate changes tried."""
 

@@ -28,6 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.naive_baseline import detect_naive
 from lettuce_harvester.control.geometry import (
     CameraWindow,
     Pose,
@@ -201,16 +202,24 @@ def main(argv: list[str] | None = None) -> int:
           f"{np.percentile(oe, 95):10.2f}")
     row("median detect time per frame, ms", float(np.median(det_ms)), TARGETS["time_ms"], False,
         "{:.2f}")
-    best = []
-    for img in timing_frames:
-        runs = []
+    best, naive = [], []
+    for img in timing_frames:  # detector and naive baseline alternate: the same load on both
+        runs, base = [], []
         for _ in range(3):
             t0 = time.perf_counter()
             detector.detect(img, "bgr8")
-            runs.append(1e3 * (time.perf_counter() - t0))
+            t1 = time.perf_counter()
+            detect_naive(img)
+            runs.append(1e3 * (t1 - t0))
+            base.append(1e3 * (time.perf_counter() - t1))
         best.append(min(runs))
+        naive.append(min(base))
     print(f"  {len(best)} frames re-timed, best of 3 each: median {np.median(best):.2f} ms "
           f"(the single pass above runs under whatever else loads the machine)")
+    print(f"  machine reference: the naive baseline (benchmarks/naive_baseline.py) on the same "
+          f"frames, best of 3: median {np.median(naive):.2f} ms; detector / baseline "
+          f"{np.median(best) / np.median(naive):.2f}x (compare stops run on different "
+          f"machines by this ratio)")
     split = ", ".join(f"{k} {np.median(v):.2f}" for k, v in stages.items() if k != "total")
     print(f"  stage medians, ms: {split}")
     print(f"  p95 detect time {np.percentile(det_ms, 95):.2f} ms; "

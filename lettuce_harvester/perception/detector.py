@@ -1067,7 +1067,9 @@ class LettuceDetector:
         """On open soil each plant is its own vegetation blob and holds one head: of the
         balls in one blob that is a single plant (no larger than the largest plant, and
         convex: two plants grown together make a waist), only the largest is kept; the others
-        are pale wrapper leaves. Indices (ascending) of the heads kept; work-scale px."""
+        within its largest plant (its radius / ``ball_fraction_min``, at most the largest
+        plant's) are pale wrapper leaves; one farther out is on a second plant touching the
+        first without a waist. Indices (ascending) of the heads kept; work-scale px."""
         p = self.params
         _, labels, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
         h, w = veg.shape

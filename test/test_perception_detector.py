@@ -216,7 +216,7 @@ def test_ball_joined_by_pale_inner_leaves_is_found_at_its_own_centre(seed: int) 
 def test_touching_plants_in_one_leaf_blob_keep_both_heads() -> None:
     """On open soil two small plants whose leaves touch make one convex vegetation blob; the
     one-ball-per-plant-blob rule drops only a candidate within the larger ball's largest
-    plant (ball radius / ball_fraction_min), so the other plant's head 70 px away is kept and
+    plant (ball radius / ball_fraction_min), so the other plant's head 65 px away is kept and
     a wrapper-leaf patch 20 px from the ball is not."""
     det = LettuceDetector()
     veg = np.zeros((240, 320), np.uint8)

@@ -62,7 +62,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -155,8 +155,9 @@ _INNER_U, _INNER_V = _INNER[:, 0].copy(), _INNER[:, 1].copy()
 del _grid, _INNER
 
 CLIPPED = 250
-"""A channel at or above this (0..255, before illumination normalisation) is clipped by the
-sensor: that pixel's r/g is not its colour's (``LettuceDetector._blanched`` ignores it)."""
+"""A channel at or above this (0..255, work copy before illumination normalisation) is
+clipped by the sensor: that pixel's r/g is not its colour's (``LettuceDetector._blanched``
+ignores it; a clipped pixel averaged with darker ones by the downscaling may fall below)."""
 
 BLANCHED_WINDOW = 8.0
 """Side of the box (in smallest ball radii) over which the leaves' mean r/g and brightness are
@@ -250,9 +251,9 @@ class DetectorParams:
                                      "most this share of the sum of their radii, so a ball "
                                      "candidate nearer to a larger one lies on that head's "
                                      "wrapper leaves and is dropped; 1 = off", 0.0, 1.0)
-    blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r/g is this much above "
-                                      "the mean r/g of the leaves around it (about a "
-                                      "plant) and that is brighter than they are is ball "
+    blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r / (g + 8) is more than "
+                                      "this above the mean of the leaves around it (about "
+                                      "a plant) and that is brighter than they are is a ball "
                                       "pixel (a blanched heart, whatever its saturation or "
                                       "texture: yellow and cream hearts); 0 = off (the "
                                       "default; detect-fit tries 0.05-0.12)", 0.0, 1.0)
@@ -400,6 +401,14 @@ class _RateLimitedWarner:
         LOG.warning("lettuce detector: %s: %s; frame skipped (%d so far)%s", reason, detail,
                     self.counts[reason], more)
         self._last[reason] = now
+
+
+class BallPixels(NamedTuple):
+    """Per-frame ball-mask intermediates (work scale): the ball score (float32) and the core
+    mask (bool) before the hysteresis grew it into its rim."""
+
+    score: np.ndarray
+    core: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -550,7 +559,8 @@ class LettuceDetector:
         ball_r_min = 0.5 * p.head_diameter_min_m * p.ball_fraction_min / gsd
         ball_r_max = 0.5 * p.head_diameter_max_m * p.ball_fraction_max / gsd
         # a channel at the sensor's limit: that pixel's colour ratios are not its colour's
-        clipped = cv2.max(cv2.max(small[:, :, 0], small[:, :, 1]), small[:, :, 2]) >= CLIPPED
+        clipped = (cv2.max(cv2.max(small[:, :, 0], small[:, :, 1]), small[:, :, 2]) >= CLIPPED
+                   if p.blanched_ratio_min > 0.0 else None)
         if p.normalise_illumination:
             small = normalise_illumination(small, 4.0 * ball_r_max)
             t = lap("illumination", t)
@@ -562,7 +572,7 @@ class LettuceDetector:
         t = lap("vegetation", t)
 
         around = REFERENCE_LEVEL if p.normalise_illumination else None
-        balls = self._ball_mask(small, veg, ball_r_min, around, planes, clipped)
+        balls, pixels = self._ball_mask(small, veg, ball_r_min, around, planes, clipped)
         t = lap("ball_mask", t)
 
         blobs = self._split_and_measure(balls, veg, ball_r_min, counts)
@@ -572,14 +582,16 @@ class LettuceDetector:
         cut: list[tuple[bool, float]] = []  # at_border, visible fraction
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
-        cores: list[tuple[_Blob, float]] = []
+        candidates: list[tuple[_Blob, float]] = []
         for b, f in zip(blobs, local, strict=True):
             if b.outline is not None and b.area > math.pi * (ball_r_max / f) ** 2:
-                cores += [(c, f) for c in self._paler_core(b, veg, ball_r_min / f,
-                                                             ball_r_max / f)]
-        if cores:
-            counts["paler_core"] = len(cores)
-        for b, f in [*zip(blobs, local, strict=True), *cores]:
+                cores = self._paler_core(b, veg, ball_r_min / f, ball_r_max / f, pixels)
+                if cores:  # the blob is replaced by its palest parts
+                    counts["paler_core"] = counts.get("paler_core", 0) + len(cores)
+                    candidates += [(c, f) for c in cores]
+                    continue
+            candidates.append((b, f))
+        for b, f in candidates:
             if p.rim_min_contrast > 0.0 and self._fails_shape(b):
                 rim = self._rim(b, planes.gray, veg, ball_r_max / f)
                 if rim is not None:
@@ -646,7 +658,7 @@ class LettuceDetector:
 
     def _ball_mask(self, small: np.ndarray, veg: np.ndarray, r_min_px: float,
                    around: float | None = None, planes: Planes | None = None,
-                   clipped: np.ndarray | None = None) -> np.ndarray:
+                   clipped: np.ndarray | None = None) -> tuple[np.ndarray, BallPixels]:
         """Ball pixels: a high ball score (pale, unsaturated, smooth) near vegetation, with r/g
         between dark leaf and soil. The threshold is Otsu's over the vegetation, clamped; the
         core is then grown by two pixels into pixels scoring a little lower (the ball's rim).
@@ -678,12 +690,14 @@ class LettuceDetector:
         score = ball_score(small, pale, p.ball_score_weights, planes)
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
-        self._score, self._score_threshold = score, thr
         core = (score > np.float32(thr)) & colour_ok & inside
-        blanched = self._blanched(pale, veg, planes, r_min_px) & inside
-        if clipped is not None:
-            blanched &= ~clipped
-        core |= blanched
+        if p.blanched_ratio_min > 0.0:
+            blanched = self._blanched(pale, veg, planes, r_min_px) & inside
+            if clipped is not None:
+                blanched &= ~clipped
+            core |= blanched
+        else:
+            blanched = np.zeros(core.shape, bool)
         mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
@@ -694,11 +708,11 @@ class LettuceDetector:
         cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         for _ in range(max(1, round(0.6 * r_min_px))):
             mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
-        return open_close(mask, k, 0)
+        return open_close(mask, k, 0), BallPixels(score, core)
 
     def _blanched(self, pale: np.ndarray, veg: np.ndarray, planes: Planes,
                   r_min_px: float) -> np.ndarray:
-        """Pixels of a blanched heart (bool): r/g at least ``blanched_ratio_min`` above the
+        """Pixels of a blanched heart (bool): r/g more than ``blanched_ratio_min`` above the
         mean r/g of the vegetation around it and brighter than that vegetation (box of
         BLANCHED_WINDOW smallest ball radii, about a plant), below ``pale_ratio_max`` and
         greener than blue. A head's inner leaves grow in the dark and hold less chlorophyll
@@ -711,7 +725,7 @@ class LettuceDetector:
         k = max(3, round(BLANCHED_WINDOW * r_min_px) | 1)
         bright = planes.hi
         leaf = (veg > 0).astype(np.float32)
-        share = np.maximum(cv2.blur(leaf, (k, k)), np.float32(1e-3))
+        share = np.maximum(cv2.blur(leaf, (k, k)), np.float32(1e-6))
         around = cv2.divide(cv2.blur(cv2.multiply(pale, leaf), (k, k)), share)
         light = cv2.divide(cv2.blur(cv2.multiply(bright, leaf), (k, k)), share)
         return ((cv2.subtract(pale, around) > np.float32(p.blanched_ratio_min))
@@ -916,21 +930,21 @@ class LettuceDetector:
         return _Blob(c.u, c.v, math.pi * c.r * c.r, 1.0, 1.0, 1.0, ring, False,
                      rim=True)
 
-    def _paler_core(self, b: _Blob, veg: np.ndarray, r_min: float, r_max: float
-                    ) -> list[_Blob]:
+    def _paler_core(self, b: _Blob, veg: np.ndarray, r_min: float, r_max: float,
+                    px: BallPixels) -> list[_Blob]:
         """The parts of a blob too large for a ball that score higher than the rest of it: in
         soft light the inner wrapper leaves are nearly as pale and smooth as the ball and join
         it in the ball mask, but the ball is still the palest part of its plant. Otsu's
-        threshold of the ball score over the blob's own pixels above the mask's threshold
-        (not the rim the mask grew into), the part above it opened; repeated (at most
+        threshold of the ball score over the blob's core pixels (``px.core``: not the rim the
+        mask grew into), the part above it opened; repeated (at most
         PALER_CORE_ROUNDS times) on a part still larger than a ball. The parts are measured
         and their other checks apply as to any blob. Work-scale px."""
         assert b.outline is not None
         x, y, bw, bh = cv2.boundingRect(b.outline)
         x0, y0, region = self._crop(b.outline, (x, y, bw, bh), veg.shape, pad=0)
-        score = self._score[y0:y0 + region.shape[0], x0:x0 + region.shape[1]]
-        # without the rim the hysteresis grew into (below the mask's threshold)
-        region = _u8((region > 0) & (score > np.float32(self._score_threshold)))
+        score = px.score[y0:y0 + region.shape[0], x0:x0 + region.shape[1]]
+        # without the rim the hysteresis grew into (the mask's core only)
+        region = _u8((region > 0) & px.core[y0:y0 + region.shape[0], x0:x0 + region.shape[1]])
         k = max(1, round(0.5 * r_min))
         min_area = 0.5 * math.pi * r_min * r_min
         out: list[_Blob] = []
@@ -1066,10 +1080,11 @@ class LettuceDetector:
                                  gsd: float) -> list[int]:
         """On open soil each plant is its own vegetation blob and holds one head: of the
         balls in one blob that is a single plant (no larger than the largest plant, and
-        convex: two plants grown together make a waist), only the largest is kept; the others
-        within its largest plant (its radius / ``ball_fraction_min``, at most the largest
-        plant's) are pale wrapper leaves; one farther out is on a second plant touching the
-        first without a waist. Indices (ascending) of the heads kept; work-scale px."""
+        convex: two plants grown together make a waist), the balls are kept largest first and
+        a ball within the largest plant of a kept one (its radius / ``ball_fraction_min``, at
+        most the largest plant's) is a pale wrapper leaf; one outside every kept ball's plant
+        is the head of a second plant touching the first without a waist. Indices (ascending)
+        of the heads kept; work-scale px."""
         p = self.params
         _, labels, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
         h, w = veg.shape
@@ -1090,12 +1105,17 @@ class LettuceDetector:
             hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
             if hull <= 0 or stats[lab, cv2.CC_STAT_AREA] / hull < p.min_solidity:
                 continue  # a waist: two plants touching
-            best = max(members, key=lambda k: heads[k][2])
-            bu, bv, br, _ = heads[best]
-            # the largest plant its ball can have: a patch farther out is on another plant
-            reach = min(br / p.ball_fraction_min, plant_r_max)
-            drop.update(k for k in members if k != best
-                        and math.hypot(heads[k][0] - bu, heads[k][1] - bv) < reach)
+            # largest first, each kept ball claims its largest plant (radius / fraction_min):
+            # a candidate inside a kept ball's plant is a wrapper leaf, one outside every
+            # kept ball's plant is the head of a second plant touching without a waist
+            kept: list[int] = []
+            for k in sorted(members, key=lambda i: -heads[i][2]):
+                u, v = heads[k][0], heads[k][1]
+                if any(math.hypot(u - heads[j][0], v - heads[j][1])
+                       < min(heads[j][2] / p.ball_fraction_min, plant_r_max) for j in kept):
+                    drop.add(k)
+                else:
+                    kept.append(k)
         return [k for k in range(len(heads)) if k not in drop]
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],

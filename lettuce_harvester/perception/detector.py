@@ -89,9 +89,7 @@ from .segmentation import (
     green_minimum_mask,
     local_contrast,
     open_close,
-    otsu_level,
     threshold_clamped,
-    to_uint8,
 )
 
 LOG = logging.getLogger(__name__)
@@ -691,20 +689,21 @@ class LettuceDetector:
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
+        blanched = None
         if p.blanched_ratio_min > 0.0:
             blanched = self._blanched(pale, veg, planes, r_min_px) & inside
             if clipped is not None:
                 blanched &= ~clipped
             core |= blanched
-        else:
-            blanched = np.zeros(core.shape, bool)
         mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
         # hysteresis: grow the core into weaker ball pixels (a ball half in shadow or half
         # saturated scores unevenly), at most grow_px pixels, then cut thin leaks again
-        weak = _u8(((score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside)
-                   | blanched)
+        weak = (score > np.float32(thr - p.ball_score_hysteresis)) & colour_ok & inside
+        if blanched is not None:
+            weak |= blanched
+        weak = _u8(weak)
         cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         for _ in range(max(1, round(0.6 * r_min_px))):
             mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
@@ -720,8 +719,6 @@ class LettuceDetector:
         shade (white, cream, yellow or pale green), saturation or crinkle, which the ball
         score's fixed weights assume. ``pale``: r / (g + 8); all work-scale."""
         p = self.params
-        if p.blanched_ratio_min <= 0.0:
-            return np.zeros(pale.shape, bool)
         k = max(3, round(BLANCHED_WINDOW * r_min_px) | 1)
         bright = planes.hi
         leaf = (veg > 0).astype(np.float32)
@@ -952,9 +949,8 @@ class LettuceDetector:
         for _ in range(PALER_CORE_ROUNDS):
             regions, todo = todo, []
             for reg in regions:
-                level = otsu_level(to_uint8(score, -1.0, 2.0), reg)
-                core = _u8((score > np.float32(-1.0 + (level + 0.5) * 3.0 / 255.0))
-                           & (reg > 0))
+                level = threshold_clamped(score, -1.0, 2.0, -math.inf, math.inf, reg)
+                core = _u8((score > np.float32(level)) & (reg > 0))
                 for cnt, area, box in self._outlines(open_close(core, k, 0), min_area):
                     part = np.zeros_like(core)
                     cv2.drawContours(part, [cnt], -1, 255, -1)

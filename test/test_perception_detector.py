@@ -228,6 +228,70 @@ def test_touching_plants_in_one_leaf_blob_keep_both_heads() -> None:
     assert det._one_ball_per_plant_blob(veg, [ball, other, patch], gsd) == [0, 1]
 
 
+def _patch_beside_a_hidden_head(seed: int) -> np.ndarray:
+    """Open soil, two plants (r = 80 px): on the left one the head is leaf-coloured (no ball
+    shows) and a pale smooth wrapper-leaf patch (r = 24 px) lies 52 px off the plant's
+    centre; the right one shows its ball (r = 36 px) at its centre."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((480, 640, 3), np.float32)
+    img[:] = (70, 100, 125)  # soil (BGR)
+    img += 2.0 * cv2.GaussianBlur(rng.normal(0, 8, (480, 640)).astype(np.float32),
+                                  (0, 0), 1.5)[..., None]
+    yy, xx = np.mgrid[:480, :640]
+    for cx in (200, 440):
+        leaf = np.hypot(xx - cx, yy - 240) <= 80
+        img[leaf] = (40, 120, 50)
+        img[leaf] += rng.normal(0, 12, (int(np.count_nonzero(leaf)), 3))
+    img[np.hypot(xx - 252, yy - 240) <= 24] = (150, 225, 185)  # the patch
+    img[np.hypot(xx - 440, yy - 240) <= 36] = (150, 225, 185)  # the right plant's ball
+    img += rng.normal(0, 2, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pale_patch_off_its_plants_centre_is_not_the_head(seed: int) -> None:
+    """On open soil a ball whose disc stays more than plant_centre_offset_max of its plant's
+    radius from the plant's centre is a wrapper leaf: the left plant is reported at its
+    centre (the plant's centroid), not at the patch 52 px away; the centred ball of
+    the right plant is kept. With the rule off (1.0) the patch is taken for the head."""
+    img = _patch_beside_a_hidden_head(seed)
+    res = LettuceDetector().detect(img)
+    assert res.counts.get("rejected_off_centre") == 1 and res.counts.get("plant_centre") == 1
+    got = sorted((round(h.u), round(h.v)) for h in res.heads)
+    assert len(got) == 2
+    assert np.hypot(got[0][0] - 200, got[0][1] - 240) <= 4.0
+    assert np.hypot(got[1][0] - 440, got[1][1] - 240) <= 2.0
+    off = dataclasses.replace(DetectorParams(), plant_centre_offset_max=1.0)
+    got = sorted((round(h.u), round(h.v)) for h in LettuceDetector(off).detect(img).heads)
+    assert np.hypot(got[0][0] - 252, got[0][1] - 240) <= 2.0
+
+
+def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
+    """Two plants grown into one elongated leaf blob, or a plant cut by the image border, are
+    not judged by the plant's centre (the blob's centroid is not a head's): their balls are
+    kept; a patch off the centre of a round single plant is dropped; a plant whose only
+    candidate was such a patch gets a head at its centre."""
+    det = LettuceDetector()
+    gsd = det._gsd_centre * 2.0  # work scale: half the 640 px frame
+    veg = np.zeros((240, 320), np.uint8)
+    cv2.circle(veg, (70, 120), 34, 255, -1)
+    cv2.circle(veg, (128, 120), 34, 255, -1)  # 58 px apart: an elongated two-plant blob
+    cv2.circle(veg, (250, 120), 36, 255, -1)  # one round plant
+    cv2.circle(veg, (300, 30), 36, 255, -1)  # a plant cut by the border
+    cv2.circle(veg, (190, 190), 30, 255, -1)  # a round plant whose ball did not show
+    heads = [(62.0, 120.0, 12.0, 0.8), (136.0, 120.0, 12.0, 0.8),  # the two plants' heads
+             (252.0, 118.0, 13.0, 0.9),  # the round plant's head, at its centre
+             (250.0, 150.0, 6.0, 0.5),  # a patch 30 px off that centre
+             (318.0, 12.0, 8.0, 0.6),  # off the cut plant's centroid, but it is cut
+             (190.0, 214.0, 5.0, 0.5)]  # the only candidate on the last plant: a patch
+    keep, centres = det._centred_on_plant(veg, heads, gsd)
+    assert keep == [0, 1, 2, 4]
+    assert len(centres) == 1
+    u, v, r, conf = centres[0]
+    assert np.hypot(u - 190, v - 190) <= 0.5 and conf >= 0.45
+    assert r == pytest.approx(30 * 0.5 * (0.33 + 0.7), rel=0.05)
+
+
 def test_weeds_only_frame_has_no_heads() -> None:
     """A frame with weeds, stones and straw but no lettuce reports nothing."""
     fld = Field(lettuce=np.array([[0.0, 5.0]]),

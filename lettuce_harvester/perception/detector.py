@@ -34,7 +34,11 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    gap: a ball is paler, so brighter, than its own leaves); one head per plant: a smaller
    candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or a
    second one in a single-plant blob on open soil within the larger ball's largest plant
-   (ball radius / ``ball_fraction_min``), is a wrapper leaf;
+   (ball radius / ``ball_fraction_min``), is a wrapper leaf; so is a ball whose disc stays
+   more than ``plant_centre_offset_max`` of its plant's radius from the centre of a plant
+   standing alone (a round, solid vegetation blob of a plant's size inside the image, at
+   any canopy cover): a head sits at the centre of its rosette, and a plant left without a
+   head by this gets one at its centroid;
 5. open-soil fallback: a round vegetation blob from ``young_head_diameter_min_m`` up without
    an accepted ball (a young head whose ball is hidden), outlined by soil, in a frame that is
    mostly soil, gives a head at its centre, with a lower confidence; below heading size it
@@ -161,6 +165,11 @@ BLANCHED_WINDOW = 8.0
 """Side of the box (in smallest ball radii) over which the leaves' mean r/g and brightness are
 taken for ``LettuceDetector._blanched``: about one plant."""
 
+PLANT_SOLIDITY_MIN = 0.7
+"""Smallest area / convex-hull area of an isolated plant's blob judged by its centre (the
+rosette fallback's bound): lobed frame leaves leave bays; two plants grown together are told
+by their elongation."""
+
 PALER_CORE_ROUNDS = 3
 """How many times a ball-mask blob too large for a ball is split at Otsu's threshold of its
 ball score (``LettuceDetector._paler_core``)."""
@@ -249,6 +258,12 @@ class DetectorParams:
                                      "most this share of the sum of their radii, so a ball "
                                      "candidate nearer to a larger one lies on that head's "
                                      "wrapper leaves and is dropped; 1 = off", 0.0, 1.0)
+    plant_centre_offset_max: float = param(0.25, "on open soil a head sits at the centre of "
+                                           "its rosette: a ball whose edge is farther than "
+                                           "this share of its isolated plant's radius from "
+                                           "the plant's centre is a wrapper-leaf patch and "
+                                           "is dropped (the rosette fallback may then find "
+                                           "the plant); 1 = off", 0.0, 1.0)
     blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r / (g + 8) is more than "
                                       "this above the mean of the leaves around it (about "
                                       "a plant) and that is brighter than they are is a ball "
@@ -606,11 +621,10 @@ class LettuceDetector:
                 cut.append((b.at_border, b.visible))
                 if b.at_border:
                     counts["at_border"] = counts.get("at_border", 0) + 1
-        def keep_only(keep: list[int]) -> None:  # the others are on another head's plant
-            nonlocal heads, cut
+        def keep_only(keep: list[int], kind: str = "rejected_same_plant") -> None:
+            nonlocal heads, cut  # the others are on another head's plant, or off its centre
             if len(keep) < len(heads):
-                counts["rejected_same_plant"] = (counts.get("rejected_same_plant", 0)
-                                                 + len(heads) - len(keep))
+                counts[kind] = counts.get(kind, 0) + len(heads) - len(keep)
                 heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
 
         if p.plant_overlap_max < 1.0:
@@ -618,6 +632,13 @@ class LettuceDetector:
                                          p.ball_fraction_max, p.plant_overlap_max))
         if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
             keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
+        if heads and p.plant_centre_offset_max < 1.0:  # (plants standing alone only)
+            keep, centres = self._centred_on_plant(veg, heads, gsd)
+            keep_only(keep, "rejected_off_centre")
+            if centres:
+                counts["plant_centre"] = len(centres)
+                heads += centres
+                cut += [(False, 1.0)] * len(centres)
         counts["balls"] = len(heads)
         if p.rosette_fallback and cover <= p.rosette_max_cover:
             for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts):
@@ -1073,7 +1094,8 @@ class LettuceDetector:
 
     def _one_ball_per_plant_blob(self, veg: np.ndarray,
                                  heads: list[tuple[float, float, float, float]],
-                                 gsd: float) -> list[int]:
+                                 gsd: float
+                          ) -> tuple[list[int], list[tuple[float, float, float, float]]]:
         """On open soil each plant is its own vegetation blob and holds one head: of the
         balls in one blob that is a single plant (no larger than the largest plant, and
         convex: two plants grown together make a waist), the balls are kept largest first and
@@ -1113,6 +1135,74 @@ class LettuceDetector:
                 else:
                     kept.append(k)
         return [k for k in range(len(heads)) if k not in drop]
+
+    def _centred_on_plant(self, veg: np.ndarray,
+                          heads: list[tuple[float, float, float, float]],
+                          gsd: float
+                          ) -> tuple[list[int], list[tuple[float, float, float, float]]]:
+        """On open soil a plant standing alone is a round vegetation blob (its enclosed ball
+        filled in) with its head at the centre; its frame leaves spread all round. A ball
+        candidate whose disc stays farther than ``plant_centre_offset_max`` x the plant's
+        radius from the plant's centroid lies on a wrapper leaf beside the head. Only blobs
+        that are one plant are judged: inside the image, no larger than the largest plant,
+        solid and round (two plants grown together are elongated). Returns the indices
+        (ascending) of the heads kept, and for each such plant left without a head and of a
+        head's plant size, a head at its centroid (u, v, ball radius px, confidence: the
+        rosette fallback's); work-scale px."""
+        p = self.params
+        filled = fill_holes(veg)
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(filled, connectivity=8)
+        h, w = veg.shape
+        plant_area_max = math.pi * (0.5 * p.head_diameter_max_m / gsd) ** 2 * 1.2
+        margin = p.border_margin_px
+        verdict: dict[int, bool] = {}  # label -> is one plant
+        solidity: dict[int, float] = {}
+
+        def one_plant(lab: int) -> bool:
+            x, y, bw, bh, area = (int(a) for a in stats[lab])
+            if (area > plant_area_max or x <= margin or y <= margin
+                    or x + bw >= w - margin or y + bh >= h - margin):
+                return False
+            blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
+            contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
+            m = cv2.moments(blob, binaryImage=True)
+            common = math.hypot(m["mu20"] - m["mu02"], 2.0 * m["mu11"])
+            lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
+            lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
+            solidity[lab] = area / hull if hull > 0 else 0.0
+            return (solidity[lab] >= PLANT_SOLIDITY_MIN and lam2 > 0
+                    and math.sqrt(lam1 / lam2) <= p.max_elongation)
+
+        keep: list[int] = []
+        dropped: set[int] = set()  # labels of plants that lost a candidate
+        for k, (u, v, r, _) in enumerate(heads):
+            lab = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+            if lab == 0:
+                keep.append(k)
+                continue
+            if lab not in verdict:
+                verdict[lab] = one_plant(lab)
+            cu, cv_ = centroids[lab]
+            plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)
+            if (not verdict[lab]
+                    or math.hypot(u - cu, v - cv_) - r <= p.plant_centre_offset_max * plant_r):
+                keep.append(k)
+            else:
+                dropped.add(lab)
+        # a plant left without a head: its head is at its centre (its ball did not show)
+        held = {int(labels[min(h - 1, max(0, round(heads[k][1]))),
+                           min(w - 1, max(0, round(heads[k][0])))]) for k in keep}
+        r_lo = 0.5 * p.young_head_diameter_min_m / gsd
+        r_hi = 0.6 * p.head_diameter_max_m / gsd
+        centres = []
+        for lab in sorted(dropped - held):
+            plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)
+            if r_lo <= plant_r <= r_hi:
+                cu, cv_ = centroids[lab]
+                centres.append((float(cu), float(cv_), plant_r * 0.5 * (
+                    p.ball_fraction_min + p.ball_fraction_max), 0.5 * solidity[lab]))
+        return keep, centres
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
                   gsd: float, counts: dict[str, int]

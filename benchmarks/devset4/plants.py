@@ -1,0 +1,183 @@
+"""Lettuce plants as surfels: outer leaves, wrapper leaves and the compact head ("ball"), or a
+young rosette with a heart of small upright leaves. Colours are linear reflectance."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import LeafShape, cap, sheet
+from .noise import smoothstep
+from .surfels import LEAF, WAX, SurfelBuffer, mix, srgb
+
+GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
+
+
+@dataclass(frozen=True)
+class Variety:
+    """Look of a lettuce variety: leaf body / base / margin colours (sRGB 0-255), how far the
+    margin colour spreads (0-1), leaf ruffle and lobing, head colours and head elongation."""
+
+    name: str
+    body: tuple[int, int, int]
+    base: tuple[int, int, int]
+    margin: tuple[int, int, int]
+    margin_spread: float
+    ruffle: float
+    ruffle_freq: float
+    lobes: int
+    lobe_depth: float
+    ball_side: tuple[int, int, int]
+    ball_top: tuple[int, int, int]
+    elongation: float = 1.0
+    waxy: bool = False
+
+
+VARIETIES: dict[str, Variety] = {
+    "butterhead": Variety("butterhead", (100, 146, 60), (196, 214, 150), (88, 140, 46), 0.2,
+                          0.10, 3.0, 0, 0.0, (150, 190, 80), (178, 204, 104)),
+    "iceberg": Variety("iceberg", (88, 138, 58), (200, 220, 160), (70, 128, 44), 0.3, 0.18,
+                       4.0, 0, 0.0, (168, 202, 112), (196, 216, 138), waxy=True),
+    "romaine": Variety("romaine", (62, 122, 42), (190, 210, 150), (54, 108, 38), 0.2, 0.08,
+                       3.0, 0, 0.0, (110, 160, 64), (140, 180, 80), elongation=1.6),
+    "green_batavia": Variety("green_batavia", (106, 150, 62), (196, 214, 150),
+                             (92, 148, 50), 0.3, 0.28, 7.0, 0, 0.0, (150, 188, 84),
+                             (176, 204, 108)),
+    "red_oak": Variety("red_oak", (104, 128, 50), (176, 196, 120), (118, 48, 44), 0.65, 0.10,
+                       4.0, 5, 0.45, (124, 122, 56), (136, 84, 56)),
+    "lollo_rosso": Variety("lollo_rosso", (120, 150, 62), (190, 205, 130), (108, 30, 46),
+                           0.8, 0.55, 13.0, 0, 0.0, (150, 110, 70), (120, 52, 56)),
+    "red_batavia": Variety("red_batavia", (100, 136, 56), (188, 204, 140), (132, 78, 52),
+                           0.55, 0.26, 7.0, 0, 0.0, (146, 160, 78), (150, 110, 64)),
+}
+
+GREEN_VARIETIES = ("butterhead", "iceberg", "romaine", "green_batavia")
+RED_VARIETIES = ("red_oak", "lollo_rosso", "red_batavia")
+
+
+@dataclass
+class PlantResult:
+    """Where a plant's head top ended up (vehicle frame, m) and its head radius (m)."""
+
+    x: float
+    y: float
+    top_z: float
+    ball_radius: float
+
+
+def _leaf_colour(var: Variety, s: np.ndarray, t: np.ndarray, rng: np.random.Generator,
+                 tone: float, young: bool) -> np.ndarray:
+    """Albedo of leaf surfels at parameters (s, t): pale base, green body, veins, margins."""
+    body = srgb(*var.body) * tone
+    c = mix(srgb(*var.base), body, smoothstep(0.0, 0.3, s))
+    at = np.abs(t)
+    midrib = np.exp(-(at / (0.05 + 0.06 * (1 - s))) ** 2) * (1 - smoothstep(0.7, 1.0, s))
+    lat = np.cos(np.pi * (s * 7.0 - at * 1.1)) ** 24 * (at > 0.08) * 0.22
+    c = mix(c, srgb(*var.base), np.clip(0.7 * midrib + lat * (1 - s), 0, 1))
+    spread = var.margin_spread * (0.5 if young else 1.0)
+    if spread > 0:
+        wm = smoothstep(1.0 - spread, 1.05, 0.55 * at + 0.6 * s) * min(1.0, 2 * spread)
+        c = mix(c, srgb(*var.margin), np.clip(wm, 0, 1))
+    ph = rng.uniform(0, 6.3, 3)
+    blot = 1.0 + 0.08 * np.sin(9 * s + ph[0]) * np.sin(7 * t + ph[1]) + \
+        0.06 * rng.standard_normal(s.shape).astype(np.float32)
+    return (c * blot[:, None]).astype(np.float32)
+
+
+def _add_leaf(buf: SurfelBuffer, rng: np.random.Generator, var: Variety, base: np.ndarray,
+              az: float, shape: LeafShape, spacing: float, tone: float, young: bool,
+              floor_z: float) -> None:
+    p, n, s, t = sheet(base, az, shape, spacing, rng, floor_z)
+    buf.add(p, n, _leaf_colour(var, s, t, rng, tone, young), WAX if var.waxy else LEAF)
+
+
+def young_rosette(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: float,
+                  radius: float, variety: str, spacing: float) -> PlantResult:
+    """A rosette without a head, ``radius`` m across-half; the heart is the truth point."""
+    var = VARIETIES[variety]
+    n = int(rng.integers(5, 10))
+    az0 = rng.uniform(0, 2 * np.pi)
+    for i in range(n):
+        f = 1.0 - 0.45 * i / n
+        L = radius * f * rng.uniform(0.95, 1.15) / 0.85
+        sh = LeafShape(L, L * rng.uniform(0.32, 0.45), elev=rng.uniform(0.6, 0.95),
+                       droop=rng.uniform(0.7, 1.1), cup=rng.uniform(-4, 10),
+                       ruffle=var.ruffle * 0.6, ruffle_freq=var.ruffle_freq * 0.6,
+                       lobes=var.lobes, lobe_depth=var.lobe_depth * 0.7, a=1.0, b=0.45,
+                       petiole=0.12, roll=rng.normal(0, 0.15))
+        _add_leaf(buf, rng, var, np.array([x, y, z0 + 0.003]), az0 + i * GOLDEN, sh, spacing,
+                  rng.uniform(0.9, 1.12), True, z0)
+    top = z0 + 0.004
+    for i in range(int(rng.integers(3, 5))):
+        L = radius * rng.uniform(0.22, 0.35)
+        sh = LeafShape(L, L * 0.4, elev=rng.uniform(1.1, 1.4), droop=rng.uniform(0.3, 0.8),
+                       cup=12.0, a=0.9, b=0.5)
+        _add_leaf(buf, rng, var, np.array([x, y, z0 + 0.004]), az0 + 2.1 * i, sh, spacing,
+                  1.25, True, z0)
+        top = max(top, z0 + 0.004 + L * 0.8)
+    return PlantResult(x, y, top, 0.3 * radius)
+
+
+def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: float,
+                   radius: float, ball_radius: float, variety: str, spacing: float,
+                   pale: float = 0.0) -> PlantResult:
+    """A mature plant ``radius`` m (outer leaf reach) with a head ``ball_radius`` m; ``pale``
+    (0-1) blanches the head top to cream-yellow."""
+    var = VARIETIES[variety]
+    rb = ball_radius
+    el = var.elongation
+    hb = rb * rng.uniform(0.75, 0.95) * (1.5 if el > 1.2 else 1.0)
+    bx, by = x + rng.normal(0, 0.006), y + rng.normal(0, 0.006)
+    zc = z0 + 0.012 + hb * 0.8
+    top = zc + hb
+    az0 = rng.uniform(0, 2 * np.pi)
+    # outer leaves, two whorls
+    n_out = int(rng.integers(12, 20))
+    for i in range(n_out):
+        inner = i >= n_out * 0.55
+        reach = radius * (rng.uniform(0.55, 0.8) if inner else rng.uniform(0.82, 1.02))
+        L = reach / 0.82
+        sh = LeafShape(L, L * rng.uniform(0.42, 0.6), elev=rng.uniform(0.55, 0.85) + 0.25 * inner,
+                       droop=rng.uniform(0.9, 1.3), cup=rng.uniform(-3, 8),
+                       ruffle=var.ruffle * rng.uniform(0.7, 1.2), ruffle_freq=var.ruffle_freq,
+                       lobes=var.lobes, lobe_depth=var.lobe_depth, a=rng.uniform(0.9, 1.3),
+                       b=rng.uniform(0.35, 0.55), petiole=0.1, roll=rng.normal(0, 0.2),
+                       curl=rng.normal(0, 0.25), crinkle=L * rng.uniform(0.01, 0.03),
+                       crinkle_cell=rng.uniform(0.01, 0.018))
+        _add_leaf(buf, rng, var, np.array([x, y, z0 + 0.006]), az0 + i * GOLDEN, sh, spacing,
+                  rng.uniform(0.85, 1.1), False, z0)
+    # the head
+    ph = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+    th = np.linspace(0, 1, 32)[:, None]
+    nw = int(rng.integers(4, 7))
+    saw = ((nw * ph / (2 * np.pi) + 0.9 * th + rng.uniform(0, 1)) % 1.0)
+    loose = 0.06 if variety in ("red_oak", "lollo_rosso") else 0.03
+    bump = (1.0 + loose * saw + 0.01 * rng.standard_normal(saw.shape)).astype(np.float32)
+    p, n, s, t = cap(np.array([bx, by, zc]), rb * np.sqrt(el), rb / np.sqrt(el), hb, 1.95,
+                     spacing, rng.uniform(0, np.pi), bump)
+    side, topc = srgb(*var.ball_side), srgb(*var.ball_top)
+    if pale > 0:
+        topc = mix(topc, srgb(232, 226, 168), np.array(pale))[0]
+        side = mix(side, srgb(200, 214, 130), np.array(pale * 0.5))[0]
+    col = mix(topc, side, smoothstep(0.05, 0.7, s))
+    phi = (t + 1.0) * np.pi
+    vein = np.cos(phi * rng.integers(5, 9) + 4 * s) ** 40 * smoothstep(0.2, 0.5, s)
+    edge = ((nw * phi / (2 * np.pi) + 0.9 * s * 0.52) % 1.0) > 0.94
+    col = mix(col, srgb(220, 230, 190), 0.2 * vein) * (1.0 - 0.18 * edge[:, None])
+    col = col * (1.0 + 0.05 * rng.standard_normal(len(s)).astype(np.float32))[:, None]
+    if var.margin_spread > 0.5:  # red heart: reddish wrap edges
+        col = mix(col, srgb(*var.margin), 0.45 * edge + 0.25 * smoothstep(0.3, 0.9, s))
+    buf.add(p, n, col, WAX)
+    # wrapper leaves cupping the head
+    for i in range(int(rng.integers(4, 7))):
+        a = az0 + 1.3 + i * GOLDEN
+        base = np.array([bx + 0.25 * rb * np.cos(a), by + 0.25 * rb * np.sin(a), z0 + 0.008])
+        L = rb * rng.uniform(1.6, 2.1) * (1.3 if el > 1.2 else 1.0)
+        sh = LeafShape(L, L * rng.uniform(0.45, 0.6), elev=rng.uniform(1.0, 1.2),
+                       droop=rng.uniform(1.3, 1.8), cup=rng.uniform(6, 14),
+                       ruffle=var.ruffle, ruffle_freq=var.ruffle_freq, lobes=var.lobes,
+                       lobe_depth=var.lobe_depth * 0.6, a=1.2, b=0.4, petiole=0.05,
+                       crinkle=0.002, crinkle_cell=0.012)
+        _add_leaf(buf, rng, var, base, a, sh, spacing, rng.uniform(1.0, 1.2), False, z0)
+    return PlantResult(float(bx), float(by), float(top), float(rb * np.sqrt(el) ** 0.0))

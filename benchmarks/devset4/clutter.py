@@ -72,7 +72,7 @@ def fat_hen(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0:
     young top leaves mealy white."""
     height = radius * rng.uniform(0.8, 1.6)
     n = int(rng.integers(6, 13))
-    grey, meal = srgb(118, 144, 104), srgb(196, 206, 190)
+    grey, meal = srgb(112, 138, 100), srgb(170, 184, 164)
     lean = rng.normal(0, 0.01, 2)
     p, nn, _, _ = strip(np.array([x, y, z0]), np.array([x + lean[0], y + lean[1],
                                                         z0 + height]), 0.002, spacing)
@@ -84,7 +84,7 @@ def fat_hen(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0:
                        a=0.55, b=1.1, petiole=0.25, serration=0.12, cup=rng.uniform(-6, 4))
         base = np.array([x + lean[0] * f, y + lean[1] * f, z0 + height * (0.15 + 0.85 * f)])
         p, nn, s, t = sheet(base, i * 2.4 + rng.normal(0, 0.3), sh, spacing, rng, z0)
-        m = np.clip(0.25 + 0.8 * f + 0.3 * (1 - s) + 0.1 * rng.standard_normal(len(s)), 0, 1)
+        m = np.clip(0.1 + 0.6 * f + 0.2 * (1 - s) + 0.1 * rng.standard_normal(len(s)), 0, 1)
         c = _veined(s, t, mix(grey, meal, m * 0.8), meal, 4.0, 0.05)
         buf.add(p, nn, c * _speckle(rng, len(s), 0.05), LEAF)
     return [Item("fat_hen", x, y, z0 + height, radius)]
@@ -102,14 +102,14 @@ def purslane(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0
         p, nn, _, _ = strip(np.array([x, y, z0 + 0.006]), end, 0.0018, spacing,
                             bend=rng.normal(0, 0.01))
         buf.add(p, nn, stemc, WAX)
-        for j in range(int(rng.integers(3, 7))):
+        for _j in range(int(rng.integers(3, 7))):
             f = rng.uniform(0.25, 1.0)
             c = np.array([x, y, z0]) + f * (end - np.array([x, y, z0]))
             for k in range(int(rng.integers(2, 5))):
                 ll = rng.uniform(0.008, 0.02)
                 sh = LeafShape(ll, ll * 0.38, elev=rng.uniform(0.2, 0.6), droop=0.3, a=1.2,
                                b=0.45, cup=20.0)
-                p, nn, s, t = sheet(c + (0, 0, 0.004), a + rng.normal(0, 1.2) + k * 1.7, sh,
+                p, nn, s, _t = sheet(c + (0, 0, 0.004), a + rng.normal(0, 1.2) + k * 1.7, sh,
                                     spacing * 0.8, rng, z0)
                 col = mix(leafc, stemc, 0.4 * (1 - s) ** 3) * _speckle(rng, len(s), 0.05)
                 buf.add(p, nn, col, WAX)
@@ -128,7 +128,7 @@ def grass(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: f
                        droop=rng.uniform(0.8, 2.0), a=0.15, b=0.9,
                        curl=rng.normal(0, 0.4))
         base = np.array([x + rng.normal(0, 0.006), y + rng.normal(0, 0.006), z0])
-        p, nn, s, t = sheet(base, rng.uniform(0, 2 * np.pi), sh, spacing * 0.7, rng, z0)
+        p, nn, s, _t = sheet(base, rng.uniform(0, 2 * np.pi), sh, spacing * 0.7, rng, z0)
         c = mix(g, dry, smoothstep(0.7, 1.0, s) * rng.uniform(0, 1)) * (0.85 + 0.3 * s)[:, None]
         buf.add(p, nn, c, LEAF)
     return [Item("grass", x, y, z0, radius)]
@@ -137,7 +137,7 @@ def grass(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: f
 def clover(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: float,
            radius: float, spacing: float) -> list[Item]:
     """A clover patch: trifoliate leaves of round leaflets with a pale chevron."""
-    n = int(np.clip(radius ** 2 * 5000 * rng.uniform(0.6, 1.2), 6, 120))
+    n = int(np.clip(radius ** 2 * 2500 * rng.uniform(0.6, 1.2), 5, 45))
     g, pale = srgb(58, 108, 44), srgb(150, 182, 130)
     for _ in range(n):
         r = radius * np.sqrt(rng.random())
@@ -182,14 +182,14 @@ def seedling(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0
     for k in range(2):
         sh = LeafShape(radius, radius * 0.4, elev=rng.uniform(0.2, 0.5), droop=0.3, a=0.7,
                        b=0.6, cup=15.0)
-        p, nn, s, t = sheet(np.array([x, y, z0 + 0.01]), a + np.pi * k, sh, spacing * 0.6, rng,
+        p, nn, s, _ = sheet(np.array([x, y, z0 + 0.01]), a + np.pi * k, sh, spacing * 0.6, rng,
                             z0)
         buf.add(p, nn, g * _speckle(rng, len(s), 0.05), LEAF)
     if rng.random() < 0.5:
         for k in range(2):
             sh = LeafShape(radius * 0.8, radius * 0.35, elev=0.8, droop=0.5, a=0.5, b=0.8,
                            serration=0.1)
-            p, nn, s, t = sheet(np.array([x, y, z0 + 0.014]), a + np.pi / 2 + np.pi * k, sh,
+            p, nn, s, _t = sheet(np.array([x, y, z0 + 0.014]), a + np.pi / 2 + np.pi * k, sh,
                                 spacing * 0.6, rng, z0)
             buf.add(p, nn, g * 0.8, LEAF)
     return [Item("seedling", x, y, z0, radius)]
@@ -210,6 +210,48 @@ def straw(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: f
     col = mix(col, col * 0.7, node * 1.0 + 0.2 * np.abs(t)) * _speckle(rng, len(s), 0.08)
     buf.add(p, nn, col, DRY)
     return [Item("straw", x, y, z0, radius)]
+
+
+def straw_batch(buf: SurfelBuffer, rng: np.random.Generator, specs: np.ndarray,
+                spacing: float) -> list[Item]:
+    """Many straws / dry grass stems at once: ``specs`` (n, 4) rows of centre x, y, ground z
+    and half length (m). Each is a round strip lying at a random heading, sagging slightly,
+    a few mm above the ground or on other straws."""
+    n = len(specs)
+    nt = 3
+    r = specs[:, 3]
+    ns = int(np.ceil(2 * r.max() / spacing)) + 1
+    a = rng.uniform(0, 2 * np.pi, n)
+    d = np.stack((np.cos(a), np.sin(a), rng.normal(0, 0.03, n)), -1)
+    side = np.stack((-np.sin(a), np.cos(a), np.zeros(n)), -1)
+    hw = rng.uniform(0.0012, 0.0028, n)
+    lift = rng.uniform(0.001, 0.012, n)
+    sag = rng.normal(0, 0.003, n)
+    bend = rng.normal(0, 0.008, n)
+    sa = np.arange(ns) * spacing  # arc position along each straw
+    S = sa[None, :, None] - r[:, None, None]  # (n, ns, 1) from -r .. (ns*sp - r)
+    T = np.linspace(-1, 1, nt)[None, None, :]
+    keep = np.broadcast_to((sa[None, :] <= 2 * r[:, None] + 1e-9)[..., None], (n, ns, nt))
+    f = np.clip(S / r[:, None, None], -1, 1)
+    arc = 1.0 - f * f
+    up = np.sqrt(np.clip(1 - T * T, 0, 1))
+    p = (specs[:, None, None, :3] + (0, 0, 1) * lift[:, None, None, None]
+         + S[..., None] * d[:, None, None, :]
+         + (T * hw[:, None, None] + bend[:, None, None] * arc)[..., None] * side[:, None, None]
+         + ((-sag[:, None, None] * arc + up * hw[:, None, None])[..., None]
+            * np.array([0.0, 0.0, 1.0])))
+    p[..., 2] = np.maximum(p[..., 2], specs[:, None, None, 2] + 0.0005)
+    nrm = side[:, None, None, :] * T[..., None] + np.array([0.0, 0.0, 1.0]) * up[..., None]
+    nrm = np.broadcast_to(nrm, p.shape)
+    palette = np.stack([srgb(*c) for c in ((214, 186, 120), (196, 166, 104), (226, 204, 146),
+                                           (168, 152, 118), (186, 150, 92), (150, 136, 112))])
+    base = palette[rng.integers(len(palette), size=n)] * rng.uniform(0.85, 1.1, (n, 1))
+    node = np.sin(sa[None, :] / 0.03 * np.pi + rng.uniform(0, 6, (n, 1))) > 0.96
+    shade = (1.0 - 0.3 * node)[..., None] * (1.0 - 0.15 * np.abs(T))
+    col = base[:, None, None, :] * shade[..., None] * (
+        1.0 + 0.08 * rng.standard_normal((n, ns, nt, 1)))
+    buf.add(p[keep], nrm[keep], col[keep].astype(np.float32), DRY)
+    return [Item("straw", float(x), float(y), float(z), float(rr)) for x, y, z, rr in specs]
 
 
 def dead_leaf(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: float,
@@ -254,9 +296,10 @@ def stone(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: f
     rz = radius * rng.uniform(0.35, 0.7)
     p, nn, s, t = lump(np.array([x, y, z0 - 0.15 * rz]), radius, radius * rng.uniform(0.6, 1.0),
                        rz, rng.uniform(0, np.pi), spacing * 0.8, rng, 0.1)
-    col = srgb(*rng.choice([(156, 150, 140), (176, 160, 136), (110, 106, 100),
-                            (190, 184, 172), (140, 120, 100)]))
-    col = col * _speckle(rng, len(s), 0.12) * (1.0 - 0.25 * smoothstep(0.6, 1.0, s))[:, None]
+    col = srgb(*rng.choice([(136, 130, 122), (150, 138, 118), (100, 96, 90),
+                            (160, 154, 144), (128, 110, 94)]))
+    col = col * _speckle(rng, len(s), 0.16) * (1.0 + 0.15 * np.sin(s * 9 + t * 4))[:, None]
+    col = col * (1.0 - 0.25 * smoothstep(0.6, 1.0, s))[:, None]
     buf.add(p, nn, col, STONE)
     return [Item("stone", x, y, z0, radius)]
 
@@ -265,10 +308,10 @@ def clod(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: fl
          radius: float, spacing: float, soil: np.ndarray | None = None) -> list[Item]:
     """A soil clod: a rough lump in (slightly lighter, drier) soil colour."""
     base = srgb(150, 122, 96) if soil is None else soil
-    p, nn, s, t = lump(np.array([x, y, z0 - 0.2 * radius]), radius,
-                       radius * rng.uniform(0.6, 1.0), radius * rng.uniform(0.4, 0.8),
-                       rng.uniform(0, np.pi), spacing, rng, 0.25)
-    col = base * rng.uniform(1.0, 1.35) * _speckle(rng, len(s), 0.15)
+    p, nn, s, _t = lump(np.array([x, y, z0 - 0.2 * radius]), radius,
+                       radius * rng.uniform(0.6, 1.0), radius * rng.uniform(0.3, 0.6),
+                       rng.uniform(0, np.pi), spacing, rng, 0.2)
+    col = base * rng.uniform(0.85, 1.15) * _speckle(rng, len(s), 0.12)
     buf.add(p, nn, col, STONE)
     return [Item("clod", x, y, z0, radius)]
 

@@ -92,8 +92,8 @@ def sheet(base: np.ndarray, azimuth: float, shape: LeafShape, spacing: float,
     zx = shape.cup * lat ** 2
     if shape.ruffle:
         ph = rng.uniform(0, 2 * np.pi)
-        zx = zx + shape.ruffle * hw * np.abs(T) ** 2.2 * np.sin(
-            2 * np.pi * shape.ruffle_freq * S + ph + 2.5 * np.sign(T) * (S * 3 + 1))
+        zx = zx + shape.ruffle * hw * np.abs(T) ** 3 * np.sin(
+            2 * np.pi * shape.ruffle_freq * S + ph + 1.3 * T)
     if shape.crinkle:
         ph2 = rng.uniform(0, 2 * np.pi, 2)
         k = 2 * np.pi / shape.crinkle_cell
@@ -176,9 +176,18 @@ def strip(p0: np.ndarray, p1: np.ndarray, half_width: float, spacing: float,
             S.reshape(-1), T.reshape(-1))
 
 
+def periodic_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple[int, int]
+                   ) -> np.ndarray:
+    """Smooth noise (rows, cols) with std ~0.6, periodic along the columns (azimuth)."""
+    g = rng.standard_normal((cells[0], cells[1] + 1)).astype(np.float32)
+    g[:, -1] = g[:, 0]
+    out = cv2.resize(g, (shape[1] + 1, shape[0]), interpolation=cv2.INTER_CUBIC)
+    return out[:, :-1]
+
+
 def lump(centre: np.ndarray, rx: float, ry: float, rz: float, azimuth: float,
          spacing: float, rng: np.random.Generator, rough: float = 0.15) -> Sampled:
     """A stone or clod: the part of a rough ellipsoid above its centre plane (semi-axes m)."""
-    nb = 9
-    bump = 1.0 + rough * (rng.standard_normal((nb, nb)).astype(np.float32))
+    bump = 1.0 + rough * periodic_noise(rng, (40, 80), (5, 9)) + \
+        0.3 * rough * periodic_noise(rng, (40, 80), (12, 24))
     return cap(centre, rx, ry, rz, 1.45, spacing, azimuth, bump=np.clip(bump, 0.6, 1.5))

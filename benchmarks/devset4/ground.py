@@ -6,13 +6,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
-from .noise import Field2D, smoothstep
+from .noise import Field2D, remap_points, smoothstep
 from .surfels import mix, srgb
 
 EXTENT = (-1.0, 1.0, 0.2, 2.1)
 """The world rectangle (x0, x1, y0, y1) in metres that fields cover."""
+
+HOLE_CELL = 0.002
+"""Grid cell of the planting-hole maps, m."""
 
 SOILS = ((128, 100, 78), (112, 90, 72), (146, 118, 92), (98, 78, 62), (136, 112, 96),
          (118, 96, 70))
@@ -50,22 +54,45 @@ class Ground:
         self.fine = Field2D(rng, e, 0.004, 2, 0.6, cubic=False)
         self.tone = Field2D(rng, e, 0.12, 3, 0.5)
         self.grit = Field2D(rng, e, 0.0025, 1, cubic=False)
-        self.wrinkle = Field2D(rng, (e[0] * 4, e[1] * 4, e[2], e[3]), 0.09, 3, 0.45)
+        self.wrinkle = Field2D(rng, (e[0] * 4, e[1] * 4, e[2], e[3]), 0.25, 2, 0.35)
         self.dustf = Field2D(rng, e, 0.05, 3, 0.55)
         self.edge = Field2D(rng, e, 0.01, 2, 0.5)
         self.soil = srgb(*spec.soil_rgb) * (1.0 - 0.35 * spec.moisture)
         self.plastic = spec.cover.startswith("plastic")
+        self._hole_maps()
+
+    def _hole_maps(self) -> None:
+        """Rasterise the planting holes (soft mask and distance to the nearest hole, m) on a
+        2 mm grid over EXTENT, sampled later with bilinear interpolation."""
+        x0, x1, y0, y1 = EXTENT
+        c = HOLE_CELL
+        w, h = int((x1 - x0) / c) + 2, int((y1 - y0) / c) + 2
+        mask = np.zeros((h, w), np.float32)
+        for hx, hy, hr in self.spec.holes:
+            j0, j1 = int((hx - hr - 0.02 - x0) / c), int((hx + hr + 0.02 - x0) / c) + 1
+            i0, i1 = int((hy - hr - 0.02 - y0) / c), int((hy + hr + 0.02 - y0) / c) + 1
+            j0, i0 = max(j0, 0), max(i0, 0)
+            j1, i1 = min(j1, w), min(i1, h)
+            if j1 <= j0 or i1 <= i0:
+                continue
+            X, Y = np.meshgrid(x0 + c * np.arange(j0, j1), y0 + c * np.arange(i0, i1))
+            d = np.hypot(X - hx, Y - hy) + 0.004 * self.edge(X, Y)
+            mask[i0:i1, j0:j1] = np.maximum(mask[i0:i1, j0:j1],
+                                            1.0 - smoothstep(hr - 0.002, hr + 0.002, d))
+        self.hole_mask = mask
+        outside = (mask < 0.5).astype(np.uint8)
+        self.hole_dist = (cv2.distanceTransform(outside, cv2.DIST_L2, 5) * c).astype(np.float32)
+
+    def _sample(self, grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        gx = (np.asarray(x) - EXTENT[0]) / HOLE_CELL
+        gy = (np.asarray(y) - EXTENT[2]) / HOLE_CELL
+        return remap_points(grid, gx, gy, False)
 
     # ------------------------------------------------------------------ geometry
     def _hole_mask(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        m = np.zeros(np.shape(x), np.float32)
         if not self.spec.holes:
-            return m
-        jag = 0.004 * self.edge(x, y)
-        for hx, hy, hr in self.spec.holes:
-            d = np.hypot(x - hx, y - hy) + jag
-            m = np.maximum(m, 1.0 - smoothstep(hr - 0.002, hr + 0.002, d))
-        return m
+            return np.zeros(np.shape(x), np.float32)
+        return self._sample(self.hole_mask, x, y)
 
     def _bed(self, x: np.ndarray) -> np.ndarray:
         """Bed profile: 0 on the bed top, falling into the furrows (m)."""
@@ -90,7 +117,7 @@ class Ground:
             tread = (np.sin(lx / 0.012 * np.pi) > 0.0) * 0.003
             h = h - (sole | heel) * (0.008 + tread)
         if self.plastic:
-            film = 0.004 * self.wrinkle(x * 4.0, y) + 0.001 * self.clod(x, y)
+            film = 0.006 * self.wrinkle(x * 4.0, y) + 0.0004 * self.clod(x, y)
             hole = self._hole_mask(x, y)
             h = np.where(self._bed(x) > -0.005, self._bed(x) + 0.006 + film, h) * (1 - hole) + \
                 (h - 0.004) * hole
@@ -129,7 +156,7 @@ class Ground:
             c = c * (1.0 - 0.12 * inside)[:, None]
             wet = np.maximum(wet, inside * 0.3 * s.moisture)
         c = c * (1.0 - 0.5 * wet)[:, None]
-        ks = ks + 0.10 * wet
+        ks = ks + 0.03 * wet
         sh = sh + 50.0 * wet
         furrow = smoothstep(-0.01, -0.08, self._bed(x))
         c = c * (1.0 - 0.15 * furrow)[:, None]
@@ -139,16 +166,15 @@ class Ground:
                     "plastic_silver": srgb(168, 170, 172)}[s.cover]
             dust = np.clip(s.dust * (0.5 + 0.5 * self.dustf(x, y)) +
                            0.4 * (1.0 - smoothstep(0.0, 0.05, self._hole_dist(x, y))), 0, 0.9)
-            pc = mix(film, self.soil * 1.2, dust * (0.35 + 0.3 * smoothstep(0.0, 1.5, grit)))
+            pc = mix(film, self.soil * 1.1, dust * (0.25 + 0.3 * smoothstep(0.0, 1.5, grit)))
             c = np.where(on[:, None], pc, c)
-            gloss = {"plastic_black": (0.09, 60.0), "plastic_white": (0.05, 30.0),
+            gloss = {"plastic_black": (0.06, 80.0), "plastic_white": (0.05, 30.0),
                      "plastic_silver": (0.35, 40.0)}[s.cover]
             ks = np.where(on, gloss[0] * (1 - 0.8 * dust), ks)
             sh = np.where(on, gloss[1], sh)
         return c.astype(np.float32), ks.astype(np.float32), sh.astype(np.float32)
 
     def _hole_dist(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        d = np.full(np.shape(x), 9.0, np.float32)
-        for hx, hy, hr in self.spec.holes:
-            d = np.minimum(d, np.hypot(x - hx, y - hy) - hr)
-        return np.maximum(d, 0.0)
+        if not self.spec.holes:
+            return np.full(np.shape(x), 9.0, np.float32)
+        return self._sample(self.hole_dist, x, y)

@@ -133,7 +133,7 @@ def _person_or_post(rng: np.random.Generator, light: Light, window: tuple[float,
 
 def _rows(rng: np.random.Generator, window: tuple[float, ...], n_rows: int, row_gap: float,
           spacing: float, x_off: float, missing: float) -> list[tuple[float, float]]:
-    x0, x1, y0, y1 = window
+    _x0, _x1, y0, y1 = window
     out = []
     xs = x_off + (np.arange(n_rows) - (n_rows - 1) / 2) * row_gap
     for rx in xs:
@@ -253,9 +253,9 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
         cl += _uniform(rng, window, int(rng.integers(2, 6)), ["grass", "weed_broadleaf",
                                                             "seedling"], 0.02, 0.06)
     elif c == "dead_leaves":
-        cl += _near(rng, plants, int(rng.integers(8, 20)), ["dead_leaf"], 0.04, 0.11,
-                    0.08, 0.25)
-        cl += _uniform(rng, window, int(rng.integers(6, 18)), ["dead_leaf"], 0.03, 0.1)
+        cl += _near(rng, plants, int(rng.integers(8, 20)), ["dead_leaf"], 0.05, 0.12,
+                    0.1, 0.25)
+        cl += _uniform(rng, window, int(rng.integers(6, 18)), ["dead_leaf"], 0.04, 0.12)
         cl += _uniform(rng, window, int(rng.integers(8, 25)), ["residue", "residue", "stone"],
                        0.02, 0.07)
     elif c == "soil_clutter":

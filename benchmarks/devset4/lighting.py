@@ -90,7 +90,9 @@ class ShadowMap:
         e2 = np.cross(s, e1)
         self.basis = np.stack((e1, e2, s)).astype(np.float32)
         self.cell = cell
-        q = pts @ self.basis.T
+        b = self.basis
+        q = np.stack([pts[:, 0] * b[k, 0] + pts[:, 1] * b[k, 1] + pts[:, 2] * b[k, 2]
+                      for k in range(3)], -1)
         self.lo = q[:, :2].min(0) - 0.05 if len(q) else np.zeros(2)
         hi = q[:, :2].max(0) + 0.05 if len(q) else np.ones(2)
         self.shape = tuple(np.ceil((hi - self.lo) / cell).astype(int)[::-1] + 2)
@@ -159,7 +161,7 @@ class SkyOcclusion:
         occ = np.zeros(len(p), np.float32)
         for r, m in self.levels:
             occ += np.clip((m[i, j] - p[:, 2]) / r, 0.0, 2.0)
-        return 1.0 / (1.0 + 0.9 * occ)
+        return 1.0 / (1.0 + 1.6 * occ)
 
 
 def shade(albedo: np.ndarray, normal: np.ndarray, pos: np.ndarray, view: np.ndarray,
@@ -180,5 +182,6 @@ def shade(albedo: np.ndarray, normal: np.ndarray, pos: np.ndarray, view: np.ndar
     skyterm = sky_vis * (0.55 + 0.45 * np.clip(normal[:, 2], 0, 1))
     rad = albedo * (direct[:, None] * light.sun_rgb + skyterm[:, None] * light.sky_rgb +
                     (back[:, None] * light.sun_rgb) * albedo * 2.5)
-    rad += spec[:, None] * light.sun_rgb + (ks * sky_vis * 0.6)[:, None] * light.sky_rgb
+    env = ks * sky_vis * 0.5 * (ks > 0.045)
+    rad += spec[:, None] * light.sun_rgb + env[:, None] * light.sky_rgb
     return rad.astype(np.float32)

@@ -14,7 +14,7 @@ _COLS = 1024
 """Points are laid out in rows of this many for cv2.remap (which needs a 2-D map)."""
 
 
-def _remap_points(grid: np.ndarray, gx: np.ndarray, gy: np.ndarray, cubic: bool) -> np.ndarray:
+def remap_points(grid: np.ndarray, gx: np.ndarray, gy: np.ndarray, cubic: bool) -> np.ndarray:
     """Sample ``grid`` at fractional grid coordinates (any shape) -> same shape, float32."""
     shape = gx.shape
     n = gx.size
@@ -62,7 +62,7 @@ class Field2D:
         for c, amp, grid in self.layers:
             gx = (np.asarray(x) - self.x0) / c + 1.0
             gy = (np.asarray(y) - self.y0) / c + 1.0
-            out += amp * _remap_points(grid, gx, gy, self.cubic)
+            out += amp * remap_points(grid, gx, gy, self.cubic)
         return out * np.float32(self.norm)
 
 

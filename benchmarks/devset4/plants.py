@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import LeafShape, cap, sheet
+from .geometry import LeafShape, cap, periodic_noise, sheet
 from .noise import smoothstep
 from .surfels import LEAF, WAX, SurfelBuffer, mix, srgb
 
@@ -44,12 +44,12 @@ VARIETIES: dict[str, Variety] = {
     "green_batavia": Variety("green_batavia", (106, 150, 62), (196, 214, 150),
                              (92, 148, 50), 0.3, 0.28, 7.0, 0, 0.0, (150, 188, 84),
                              (176, 204, 108)),
-    "red_oak": Variety("red_oak", (104, 128, 50), (176, 196, 120), (118, 48, 44), 0.65, 0.10,
-                       4.0, 5, 0.45, (124, 122, 56), (136, 84, 56)),
+    "red_oak": Variety("red_oak", (104, 128, 50), (176, 196, 120), (118, 48, 44), 0.65, 0.06,
+                       3.0, 4, 0.35, (124, 126, 58), (128, 104, 60)),
     "lollo_rosso": Variety("lollo_rosso", (120, 150, 62), (190, 205, 130), (108, 30, 46),
-                           0.8, 0.55, 13.0, 0, 0.0, (150, 110, 70), (120, 52, 56)),
+                           0.8, 0.2, 6.0, 0, 0.0, (148, 136, 72), (134, 96, 64)),
     "red_batavia": Variety("red_batavia", (100, 136, 56), (188, 204, 140), (132, 78, 52),
-                           0.55, 0.26, 7.0, 0, 0.0, (146, 160, 78), (150, 110, 64)),
+                           0.55, 0.16, 5.0, 0, 0.0, (146, 160, 78), (150, 124, 70)),
 }
 
 GREEN_VARIETIES = ("butterhead", "iceberg", "romaine", "green_batavia")
@@ -143,7 +143,7 @@ def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: flo
                        ruffle=var.ruffle * rng.uniform(0.7, 1.2), ruffle_freq=var.ruffle_freq,
                        lobes=var.lobes, lobe_depth=var.lobe_depth, a=rng.uniform(0.9, 1.3),
                        b=rng.uniform(0.35, 0.55), petiole=0.1, roll=rng.normal(0, 0.2),
-                       curl=rng.normal(0, 0.25), crinkle=L * rng.uniform(0.01, 0.03),
+                       curl=rng.normal(0, 0.25), crinkle=L * rng.uniform(0.008, 0.02),
                        crinkle_cell=rng.uniform(0.01, 0.018))
         _add_leaf(buf, rng, var, np.array([x, y, z0 + 0.006]), az0 + i * GOLDEN, sh, spacing,
                   rng.uniform(0.85, 1.1), False, z0)
@@ -152,22 +152,25 @@ def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: flo
     th = np.linspace(0, 1, 32)[:, None]
     nw = int(rng.integers(4, 7))
     saw = ((nw * ph / (2 * np.pi) + 0.9 * th + rng.uniform(0, 1)) % 1.0)
-    loose = 0.06 if variety in ("red_oak", "lollo_rosso") else 0.03
-    bump = (1.0 + loose * saw + 0.01 * rng.standard_normal(saw.shape)).astype(np.float32)
+    loose = 0.08 if variety in ("red_oak", "lollo_rosso") else 0.05
+    bump = (1.0 + loose * saw + 0.035 * periodic_noise(rng, saw.shape, (4, 7)) +
+            0.012 * periodic_noise(rng, saw.shape, (10, 20))).astype(np.float32)
     p, n, s, t = cap(np.array([bx, by, zc]), rb * np.sqrt(el), rb / np.sqrt(el), hb, 1.95,
                      spacing, rng.uniform(0, np.pi), bump)
     side, topc = srgb(*var.ball_side), srgb(*var.ball_top)
     if pale > 0:
-        topc = mix(topc, srgb(232, 226, 168), np.array(pale))[0]
-        side = mix(side, srgb(200, 214, 130), np.array(pale * 0.5))[0]
+        topc = topc * (1 - pale) + srgb(232, 226, 168) * pale
+        side = side * (1 - 0.5 * pale) + srgb(200, 214, 130) * 0.5 * pale
     col = mix(topc, side, smoothstep(0.05, 0.7, s))
     phi = (t + 1.0) * np.pi
     vein = np.cos(phi * rng.integers(5, 9) + 4 * s) ** 40 * smoothstep(0.2, 0.5, s)
-    edge = ((nw * phi / (2 * np.pi) + 0.9 * s * 0.52) % 1.0) > 0.94
-    col = mix(col, srgb(220, 230, 190), 0.2 * vein) * (1.0 - 0.18 * edge[:, None])
+    fr = (nw * phi / (2 * np.pi) + 0.9 * s * 0.52 + 0.0) % 1.0
+    edge = (fr > 0.955).astype(np.float32)
+    crev = (fr < 0.05).astype(np.float32)
+    col = mix(col, srgb(220, 230, 190), 0.2 * vein + 0.35 * edge) * (1.0 - 0.3 * crev[:, None])
     col = col * (1.0 + 0.05 * rng.standard_normal(len(s)).astype(np.float32))[:, None]
     if var.margin_spread > 0.5:  # red heart: reddish wrap edges
-        col = mix(col, srgb(*var.margin), 0.45 * edge + 0.25 * smoothstep(0.3, 0.9, s))
+        col = mix(col, srgb(*var.margin), 0.3 * edge + 0.2 * smoothstep(0.4, 0.9, s))
     buf.add(p, n, col, WAX)
     # wrapper leaves cupping the head
     for i in range(int(rng.integers(4, 7))):

@@ -13,10 +13,15 @@ DEPTH_STEPS_PER_M = 50000
 def project(cam: CameraModel, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vehicle-frame points (n, 3) m -> (u px, v px, depth m along the optical axis)."""
     r = rotation_vehicle_to_camera(cam.mounting).astype(np.float32)
-    pc = (pos - cam.position.astype(np.float32)) @ r.T
-    z = np.maximum(pc[:, 2], 1e-4)
+    c = cam.position.astype(np.float32)
+    dx, dy, dz = pos[:, 0] - c[0], pos[:, 1] - c[1], pos[:, 2] - c[2]
+    xc = r[0, 0] * dx + r[0, 1] * dy + r[0, 2] * dz
+    yc = r[1, 0] * dx + r[1, 1] * dy + r[1, 2] * dz
+    zc = r[2, 0] * dx + r[2, 1] * dy + r[2, 2] * dz
+    z = np.maximum(zc, 1e-4)
     k = cam.intrinsics
-    return k.fx * pc[:, 0] / z + k.cx, k.fy * pc[:, 1] / z + k.cy, pc[:, 2]
+    return (np.float32(k.fx) * xc / z + np.float32(k.cx),
+            np.float32(k.fy) * yc / z + np.float32(k.cy), zc)
 
 
 def splat(cam: CameraModel, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,8 @@ def develop(rad: np.ndarray, settings: SensorSettings, rng: np.random.Generator
     """Linear scene radiance (H, W, 3) RGB -> BGR uint8 camera image."""
     h, w, _ = rad.shape
     luma = rad @ np.array([0.25, 0.6, 0.15], np.float32)
-    gain = 0.20 / max(float(np.mean(luma)), 1e-4) * 2.0 ** settings.ev
+    gain = min(0.20 / max(float(np.mean(luma)), 1e-4),
+               0.75 / max(float(np.percentile(luma[::4, ::4], 98)), 1e-4)) * 2.0 ** settings.ev
     img = rad * np.float32(gain)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)

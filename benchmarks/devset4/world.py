@@ -17,7 +17,7 @@ import numpy as np
 
 from lettuce_harvester.perception.camera_model import CameraModel, rotation_vehicle_to_camera
 
-from .clutter import BUILDERS, Item, drip_tape
+from .clutter import BUILDERS, Item, drip_tape, straw_batch
 from .ground import Ground
 from .layout import CONDITIONS, Scene, make_scene
 from .lighting import ShadowMap, SkyOcclusion, occluder_visibility, shade
@@ -88,15 +88,24 @@ def _build(scene: Scene, ground: Ground, rng: np.random.Generator
         records.append((p, res))
     items: list[Item] = []
     soil = ground.soil
-    for c in scene.clutter:
-        z0 = float(ground.height(np.array([c.x]), np.array([c.y]))[0])
+    cx = np.array([c.x for c in scene.clutter], np.float32)
+    cy = np.array([c.y for c in scene.clutter], np.float32)
+    cz = ground.height(cx, cy) if len(cx) else cx
+    straws = [(c, float(z)) for c, z in zip(scene.clutter, cz, strict=True) if c.kind == "straw"]
+    if straws:
+        items += straw_batch(buf, rng, np.array([[c.x, c.y, z, c.radius] for c, z in straws]),
+                             sp_ground)
+    for c, z in zip(scene.clutter, cz, strict=True):
+        z0 = float(z)
+        if c.kind == "straw":
+            continue
         if c.kind == "planting_hole":
             items.append(Item(c.kind, c.x, c.y, z0, c.radius))
             continue
         if c.kind == "clod":
             items += BUILDERS[c.kind](buf, rng, c.x, c.y, z0, c.radius, sp_ground, soil)
         else:
-            sp = sp_ground if c.kind in ("straw", "dead_leaf", "residue", "stone") else sp_plant
+            sp = sp_ground if c.kind in ("dead_leaf", "residue", "stone") else sp_plant
             items += BUILDERS[c.kind](buf, rng, c.x, c.y, z0, c.radius, sp)
     w = scene.window
     for x in scene.drip_tapes:
@@ -164,7 +173,7 @@ def _radiance(scene: Scene, ground: Ground, buf: SurfelBuffer) -> np.ndarray:
     flip = np.sum(n * view, axis=1) < 0
     n[flip] *= -1.0
     light = scene.light
-    sm = ShadowMap(pos, light.sun_dir)
+    sm = ShadowMap(pos[::2], light.sun_dir)
     sun_vis = sm.visibility(p) * occluder_visibility(p, light)
     win = scene.window
     ext = (win[0] - 0.15, win[1] + 0.15, win[2] - 0.15, win[3] + 0.15)
@@ -202,12 +211,14 @@ def render_with_clutter(condition: str, seed: int
                                vf, res.x, res.y, spec.radius, res.top_z, spec.variety,
                                spec.young))
     clutter = []
-    for it in items:
-        uv = cam.ground_to_pixel(np.array([[it.x, it.y]]), it.z)[0]
-        _, _, depth = project(cam, np.array([[it.x, it.y, it.z]], np.float32))
-        rp = it.radius * fx / max(float(depth[0]), 0.05)
-        if -rp <= uv[0] <= w - 1 + rp and -rp <= uv[1] <= h - 1 + rp:
-            clutter.append(Clutter(it.kind, float(uv[0]), float(uv[1]), float(rp)))
+    if items:
+        xyz = np.array([[it.x, it.y, it.z] for it in items], np.float32)
+        uv = cam.ground_to_pixel(xyz[:, :2].astype(np.float64), xyz[:, 2].astype(np.float64))
+        _, _, depth = project(cam, xyz)
+        for it, (u, v), d in zip(items, uv, depth, strict=True):
+            rp = it.radius * fx / max(float(d), 0.05)
+            if -rp <= u <= w - 1 + rp and -rp <= v <= h - 1 + rp:
+                clutter.append(Clutter(it.kind, float(u), float(v), float(rp)))
     return img, heads, cam, clutter
 
 
@@ -223,7 +234,7 @@ def draw_truth(img: np.ndarray, heads: list[TruthHead]) -> np.ndarray:
     out = img.copy()
     for hd in heads:
         col = (0, 255, 255) if hd.visible_fraction >= 0.5 else (150, 150, 150)
-        c = (int(round(hd.u)), int(round(hd.v)))
-        cv2.circle(out, c, max(2, int(round(hd.ball_radius_px))), col, 1, cv2.LINE_AA)
+        c = (round(hd.u), round(hd.v))
+        cv2.circle(out, c, max(2, round(hd.ball_radius_px)), col, 1, cv2.LINE_AA)
         cv2.drawMarker(out, c, col, cv2.MARKER_CROSS, 10, 1, cv2.LINE_AA)
     return out

@@ -92,14 +92,17 @@ def sheet(base: np.ndarray, azimuth: float, shape: LeafShape, spacing: float,
     zx = shape.cup * lat ** 2
     if shape.ruffle:
         ph = rng.uniform(0, 2 * np.pi)
-        zx = zx + shape.ruffle * hw * np.abs(T) ** 3 * np.sin(
-            2 * np.pi * shape.ruffle_freq * S + ph + 1.3 * T)
+        env = smoothstep(0.5, 1.0, np.abs(T)) ** 1.5
+        zx = zx + shape.ruffle * hw * env * np.sin(
+            2 * np.pi * shape.ruffle_freq * 1.6 * S + ph + 1.3 * T)
     if shape.crinkle:
-        ph2 = rng.uniform(0, 2 * np.pi, 2)
         k = 2 * np.pi / shape.crinkle_cell
-        lat_ = lat + 0.3 * shape.crinkle_cell * np.sin(S * L * k * 0.5 + ph2[1])
-        zx = zx + shape.crinkle * np.sin(S * L * k + ph2[0] + np.abs(lat_) * k * 0.7) * \
-            np.sin(lat_ * k) * smoothstep(0.0, 0.25, S)
+        along = S * L
+        bl = np.zeros_like(S)
+        for th, ph_ in zip(rng.uniform(0, np.pi, 4), rng.uniform(0, 2 * np.pi, 4),
+                           strict=True):
+            bl += np.sin(k * (np.cos(th) * along + np.sin(th) * lat) + ph_)
+        zx = zx + 0.5 * shape.crinkle * bl * smoothstep(0.0, 0.25, S)
     cr, sr = np.cos(shape.roll), np.sin(shape.roll)
     lat2 = lat * cr - zx * sr
     zx2 = lat * sr + zx * cr

@@ -173,7 +173,7 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
     fp = cam.footprint(0.0)
     window = (float(fp[:, 0].min()), float(fp[:, 0].max()), float(fp[:, 1].min()),
               float(fp[:, 1].max()))
-    mode = {"cast_shadow": str(rng.choice(["sun", "low"])),
+    mode = {"cast_shadow": "sun",
             "exposure": str(rng.choice(["sun", "overcast", "low"]))}.get(c)
     light = _light(rng, mode)
     sensor = SensorSettings(

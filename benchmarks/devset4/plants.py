@@ -42,7 +42,7 @@ VARIETIES: dict[str, Variety] = {
     "romaine": Variety("romaine", (62, 122, 42), (190, 210, 150), (54, 108, 38), 0.2, 0.08,
                        3.0, 0, 0.0, (110, 160, 64), (140, 180, 80), elongation=1.6),
     "green_batavia": Variety("green_batavia", (106, 150, 62), (196, 214, 150),
-                             (92, 148, 50), 0.3, 0.28, 7.0, 0, 0.0, (150, 188, 84),
+                             (92, 148, 50), 0.3, 0.16, 4.0, 0, 0.0, (150, 188, 84),
                              (176, 204, 108)),
     "red_oak": Variety("red_oak", (104, 128, 50), (176, 196, 120), (118, 48, 44), 0.65, 0.06,
                        3.0, 4, 0.35, (124, 126, 58), (128, 104, 60)),
@@ -151,7 +151,15 @@ def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: flo
     ph = np.linspace(0, 2 * np.pi, 96, endpoint=False)
     th = np.linspace(0, 1, 32)[:, None]
     nw = int(rng.integers(4, 7))
-    saw = ((nw * ph / (2 * np.pi) + 0.9 * th + rng.uniform(0, 1)) % 1.0)
+    wob = periodic_noise(rng, (32, 96), (3, 5))
+    phase_off = rng.uniform(0, 1)
+
+    def wraps(phi: np.ndarray, s_: np.ndarray, wob_: np.ndarray) -> np.ndarray:
+        """Position (0-1) within the overlapping wrap leaf at azimuth phi, polar share s_."""
+        return (nw * phi / (2 * np.pi) + 0.45 * s_ + 0.35 * np.sin(phi * 2 + 3 * s_) * 0.3
+                + 0.25 * wob_ + phase_off) % 1.0
+
+    saw = wraps(ph[None, :], th, wob)
     loose = 0.08 if variety in ("red_oak", "lollo_rosso") else 0.05
     bump = (1.0 + loose * saw + 0.035 * periodic_noise(rng, saw.shape, (4, 7)) +
             0.012 * periodic_noise(rng, saw.shape, (10, 20))).astype(np.float32)
@@ -164,7 +172,9 @@ def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: flo
     col = mix(topc, side, smoothstep(0.05, 0.7, s))
     phi = (t + 1.0) * np.pi
     vein = np.cos(phi * rng.integers(5, 9) + 4 * s) ** 40 * smoothstep(0.2, 0.5, s)
-    fr = (nw * phi / (2 * np.pi) + 0.9 * s * 0.52 + 0.0) % 1.0
+    wob_s = wob[np.clip(np.rint(s * 31).astype(int), 0, 31),
+                np.rint(phi / (2 * np.pi) * 96).astype(int) % 96]
+    fr = wraps(phi, s, wob_s)
     edge = (fr > 0.955).astype(np.float32)
     crev = (fr < 0.05).astype(np.float32)
     col = mix(col, srgb(220, 230, 190), 0.2 * vein + 0.35 * edge) * (1.0 - 0.3 * crev[:, None])

@@ -37,9 +37,11 @@ def _tone(x: np.ndarray) -> np.ndarray:
     return np.where(y <= 0.0031308, 12.92 * y, 1.055 * np.power(y, 1 / 2.4) - 0.055)
 
 
-def develop(rad: np.ndarray, settings: SensorSettings, rng: np.random.Generator
-            ) -> np.ndarray:
-    """Linear scene radiance (H, W, 3) RGB -> BGR uint8 camera image."""
+def develop(rad: np.ndarray, settings: SensorSettings, rng: np.random.Generator,
+            illuminant: np.ndarray | None = None) -> np.ndarray:
+    """Linear scene radiance (H, W, 3) RGB -> BGR uint8 camera image; the white balance
+    neutralises ``illuminant`` (RGB, the light on a flat white card), then errs by
+    ``settings.wb_error``."""
     h, w, _ = rad.shape
     luma = rad @ np.array([0.25, 0.6, 0.15], np.float32)
     gain = min(0.20 / max(float(np.mean(luma)), 1e-4),
@@ -62,8 +64,9 @@ def develop(rad: np.ndarray, settings: SensorSettings, rng: np.random.Generator
     raw = np.clip(bayer * 4095 + 64, 0, 4095).astype(np.uint16)
     rgb = cv2.cvtColor(raw, cv2.COLOR_BayerBG2RGB).astype(np.float32)  # OpenCV: R at (0, 0)
     rgb = (rgb - 64) / 4095.0
+    ill = np.ones(3, np.float32) if illuminant is None else np.asarray(illuminant, np.float32)
     wb = np.array([1 / 0.55, 1.0, 1 / 0.7], np.float32) * np.array(settings.wb_error,
-                                                                   np.float32)
+                                                                   np.float32) * ill[1] / ill
     rgb = np.minimum(rgb * wb, 1.0)  # clipped photosites go white, not magenta
     m = settings.saturation
     lum = rgb.mean(axis=2, keepdims=True)

@@ -196,7 +196,9 @@ def render_with_clutter(condition: str, seed: int
     ground = Ground(scene.ground, rng)
     buf, records, items = _build(scene, ground, rng)
     rad = _radiance(scene, ground, buf)
-    img = develop(rad, scene.sensor, rng)
+    li = scene.light
+    illum = li.sun_rgb * max(float(li.sun_dir[2]), 0.0) + li.sky_rgb
+    img = develop(rad, scene.sensor, rng, illum)
     cam = scene.camera
     fx = cam.intrinsics.fx
     w, h = cam.size

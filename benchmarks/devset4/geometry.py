@@ -96,13 +96,12 @@ def sheet(base: np.ndarray, azimuth: float, shape: LeafShape, spacing: float,
         zx = zx + shape.ruffle * hw * env * np.sin(
             2 * np.pi * shape.ruffle_freq * 1.6 * S + ph + 1.3 * T)
     if shape.crinkle:
-        k = 2 * np.pi / shape.crinkle_cell
-        along = S * L
-        bl = np.zeros_like(S)
-        for th, ph_ in zip(rng.uniform(0, np.pi, 4), rng.uniform(0, 2 * np.pi, 4),
-                           strict=True):
-            bl += np.sin(k * (np.cos(th) * along + np.sin(th) * lat) + ph_)
-        zx = zx + 0.5 * shape.crinkle * bl * smoothstep(0.0, 0.25, S)
+        # blisters: a random grid of bumps about crinkle_cell apart, stretched over the blade
+        ga = max(2, int(L / shape.crinkle_cell) + 2)
+        gb = max(2, int(2 * hw / shape.crinkle_cell) + 2)
+        g = rng.standard_normal((ga, gb)).astype(np.float32)
+        bl = cv2.resize(g, (nt, ns), interpolation=cv2.INTER_CUBIC)
+        zx = zx + 0.6 * shape.crinkle * bl * smoothstep(0.0, 0.25, S)
     cr, sr = np.cos(shape.roll), np.sin(shape.roll)
     lat2 = lat * cr - zx * sr
     zx2 = lat * sr + zx * cr

@@ -18,8 +18,8 @@ EXTENT = (-1.0, 1.0, 0.2, 2.1)
 HOLE_CELL = 0.002
 """Grid cell of the planting-hole maps, m."""
 
-SOILS = ((128, 100, 78), (112, 90, 72), (146, 118, 92), (98, 78, 62), (136, 112, 96),
-         (118, 96, 70))
+SOILS = ((128, 104, 76), (112, 92, 70), (146, 122, 90), (96, 80, 62), (134, 114, 88),
+         (118, 98, 72), (104, 96, 86))
 
 
 @dataclass
@@ -54,7 +54,7 @@ class Ground:
         self.fine = Field2D(rng, e, 0.004, 2, 0.6, cubic=False)
         self.tone = Field2D(rng, e, 0.12, 3, 0.5)
         self.grit = Field2D(rng, e, 0.0025, 1, cubic=False)
-        self.wrinkle = Field2D(rng, (e[0] * 4, e[1] * 4, e[2], e[3]), 0.25, 2, 0.35)
+        self.wrinkle = Field2D(rng, (e[0] * 2, e[1] * 2, e[2], e[3]), 0.2, 3, 0.4)
         self.dustf = Field2D(rng, e, 0.05, 3, 0.55)
         self.edge = Field2D(rng, e, 0.01, 2, 0.5)
         self.soil = srgb(*spec.soil_rgb) * (1.0 - 0.35 * spec.moisture)
@@ -117,7 +117,7 @@ class Ground:
             tread = (np.sin(lx / 0.012 * np.pi) > 0.0) * 0.003
             h = h - (sole | heel) * (0.008 + tread)
         if self.plastic:
-            film = 0.006 * self.wrinkle(x * 4.0, y) + 0.0004 * self.clod(x, y)
+            film = 0.004 * self.wrinkle(x * 2.0, y) + 0.0004 * self.clod(x, y)
             hole = self._hole_mask(x, y)
             h = np.where(self._bed(x) > -0.005, self._bed(x) + 0.006 + film, h) * (1 - hole) + \
                 (h - 0.004) * hole
@@ -137,14 +137,14 @@ class Ground:
         s = self.spec
         tone = self.tone(x, y)
         grit = self.grit(x, y)
-        c = self.soil[None, :] * (1.0 + 0.16 * tone + 0.1 * self.fine(x, y))[:, None]
+        c = self.soil[None, :] * (1.0 + 0.16 * tone + 0.06 * self.fine(x, y))[:, None]
         # pebbles and organic flecks
         peb = smoothstep(2.0, 2.6, grit)
         c = mix(c, srgb(176, 166, 150), 0.8 * peb)
         c = mix(c, self.soil * 0.45, 0.6 * smoothstep(2.0, 2.6, -grit))
         # clod tops dry lighter, hollows darker
         cl = self.clod(x, y)
-        c = c * (1.0 + 0.12 * np.clip(cl, -1.5, 1.5))[:, None]
+        c = c * (1.0 + 0.08 * np.clip(cl, -1.5, 1.5))[:, None]
         ks = np.full(len(x), 0.01, np.float32)
         sh = np.full(len(x), 10.0, np.float32)
         wet = np.zeros(len(x), np.float32)
@@ -168,8 +168,8 @@ class Ground:
                            0.4 * (1.0 - smoothstep(0.0, 0.05, self._hole_dist(x, y))), 0, 0.9)
             pc = mix(film, self.soil * 1.1, dust * (0.25 + 0.3 * smoothstep(0.0, 1.5, grit)))
             c = np.where(on[:, None], pc, c)
-            gloss = {"plastic_black": (0.06, 80.0), "plastic_white": (0.05, 30.0),
-                     "plastic_silver": (0.35, 40.0)}[s.cover]
+            gloss = {"plastic_black": (0.05, 30.0), "plastic_white": (0.04, 20.0),
+                     "plastic_silver": (0.2, 25.0)}[s.cover]
             ks = np.where(on, gloss[0] * (1 - 0.8 * dust), ks)
             sh = np.where(on, gloss[1], sh)
         return c.astype(np.float32), ks.astype(np.float32), sh.astype(np.float32)

@@ -76,11 +76,11 @@ def _light(rng: np.random.Generator, mode: str | None = None) -> Light:
     if mode == "sun":
         sun = sun_vector(rng.uniform(35, 75), az)
         return Light(sun, np.array([1.0, 0.96, 0.9]) * rng.uniform(2.6, 3.4),
-                     np.array([0.52, 0.64, 0.9]) * rng.uniform(0.7, 1.0))
+                     np.array([0.62, 0.72, 0.9]) * rng.uniform(0.7, 1.0))
     if mode == "low":
         sun = sun_vector(rng.uniform(12, 24), az)
         return Light(sun, np.array([1.0, 0.8, 0.58]) * rng.uniform(2.4, 3.2),
-                     np.array([0.45, 0.55, 0.85]) * rng.uniform(0.5, 0.8))
+                     np.array([0.55, 0.64, 0.88]) * rng.uniform(0.5, 0.8))
     sun = sun_vector(rng.uniform(40, 70), az)
     return Light(sun, np.array([1.0, 1.0, 1.0]) * rng.uniform(0.05, 0.25),
                  np.array([0.9, 0.94, 1.0]) * rng.uniform(1.4, 1.9))
@@ -202,6 +202,9 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
         x_off = float(rng.choice([-1, 1])) * rng.uniform(0.08, 0.2)
     missing = 0.0 if c == "closed_canopy" else 0.08
     pos = _rows(rng, window, n_rows, row_gap, spacing, x_off, missing)
+    reach = 0.45  # plants further outside the window than this are not built
+    pos = [(x, y) for x, y in pos if window[0] - reach < x < window[1] + reach
+           and window[2] - reach < y < window[3] + reach]
     plants = []
     for x, y in pos:
         if young:
@@ -271,14 +274,16 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
             gspec.wet.append((float(rng.uniform(window[0], window[1])),
                               float(rng.uniform(window[2], window[3])),
                               float(rng.uniform(0.08, 0.25))))
-        tapes = [float(x_off + rng.uniform(-0.12, 0.12)) for _ in range(int(rng.integers(1, 3)))]
+        rows_x = x_off + (np.arange(n_rows) - (n_rows - 1) / 2) * row_gap
+        tapes = [float(rx + rng.choice([-1, 1]) * rng.uniform(0.0, 0.5) * row_gap)
+                 for rx in rows_x[rng.permutation(n_rows)[:int(rng.integers(1, 3))]]]
         cl += _uniform(rng, window, int(rng.integers(10, 30)), ["stone"], 0.01, 0.05)
         cl += _uniform(rng, window, int(rng.integers(20, 50)), ["clod"], 0.01, 0.04)
     elif c in ("plastic_black", "plastic_white"):
         gspec.cover = c if c == "plastic_black" else str(rng.choice(["plastic_white",
                                                                       "plastic_silver"]))
         gspec.bed_half = float(rng.uniform(0.4, 0.62))
-        gspec.dust = float(rng.uniform(0.05, 0.45))
+        gspec.dust = float(rng.uniform(0.02, 0.3))
         cl = [s for s in cl if abs(s.x - gspec.bed_x) > gspec.bed_half]
         for p in plants:
             gspec.holes.append((p.x, p.y, float(rng.uniform(0.035, 0.055))))

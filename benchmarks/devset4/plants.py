@@ -96,18 +96,19 @@ def young_rosette(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: floa
                   radius: float, variety: str, spacing: float) -> PlantResult:
     """A rosette without a head, ``radius`` m across-half; the heart is the truth point."""
     var = VARIETIES[variety]
-    n = int(rng.integers(5, 10))
+    n = int(rng.integers(6, 12))
     az0 = rng.uniform(0, 2 * np.pi)
     for i in range(n):
-        f = 1.0 - 0.45 * i / n
-        L = radius * f * rng.uniform(0.95, 1.15) / 0.85
-        sh = LeafShape(L, L * rng.uniform(0.32, 0.45), elev=rng.uniform(0.6, 0.95),
-                       droop=rng.uniform(0.7, 1.1), cup=rng.uniform(-4, 10),
-                       ruffle=var.ruffle * 0.6, ruffle_freq=var.ruffle_freq * 0.6,
-                       lobes=var.lobes, lobe_depth=var.lobe_depth * 0.7, a=1.0, b=0.45,
-                       petiole=0.12, roll=rng.normal(0, 0.15))
+        f = 1.0 - 0.5 * i / n
+        L = radius * f * rng.uniform(0.9, 1.15) / 0.85
+        sh = LeafShape(L, L * rng.uniform(0.27, 0.38), elev=rng.uniform(0.55, 0.95),
+                       droop=rng.uniform(0.6, 1.1), cup=rng.uniform(-4, 12),
+                       ruffle=var.ruffle * 0.6 + 0.08, ruffle_freq=var.ruffle_freq * 0.6 + 2,
+                       lobes=var.lobes, lobe_depth=var.lobe_depth * 0.7,
+                       a=rng.uniform(1.1, 1.6), b=0.45, petiole=0.1, roll=rng.normal(0, 0.2),
+                       curl=rng.normal(0, 0.3), crinkle=L * 0.01, crinkle_cell=0.008)
         _add_leaf(buf, rng, var, np.array([x, y, z0 + 0.003]), az0 + i * GOLDEN, sh, spacing,
-                  rng.uniform(0.9, 1.12), True, z0)
+                  rng.uniform(1.0, 1.2), True, z0)
     top = z0 + 0.004
     for i in range(int(rng.integers(3, 5))):
         L = radius * rng.uniform(0.22, 0.35)

@@ -28,7 +28,7 @@ from .surfels import MATERIALS, SurfelBuffer
 
 __all__ = ["CONDITIONS", "Clutter", "TruthHead", "draw_truth", "render", "render_with_clutter"]
 
-SURFEL_PX = 1.45
+SURFEL_PX = 1.65
 """Surfel spacing in pixels at the surface's distance (each surfel covers 2 x 2 pixels)."""
 
 

@@ -293,7 +293,7 @@ def residue(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0:
 def stone(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z0: float,
           radius: float, spacing: float) -> list[Item]:
     """A partly buried stone: rough flattened ellipsoid, grey / beige, speckled."""
-    rz = radius * rng.uniform(0.35, 0.7)
+    rz = radius * rng.uniform(0.25, 0.55)
     p, nn, s, t = lump(np.array([x, y, z0 - 0.15 * rz]), radius, radius * rng.uniform(0.6, 1.0),
                        rz, rng.uniform(0, np.pi), spacing * 0.8, rng, 0.1)
     col = srgb(*rng.choice([(136, 130, 122), (150, 138, 118), (100, 96, 90),

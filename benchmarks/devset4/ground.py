@@ -54,7 +54,7 @@ class Ground:
         self.fine = Field2D(rng, e, 0.004, 2, 0.6, cubic=False)
         self.tone = Field2D(rng, e, 0.12, 3, 0.5)
         self.grit = Field2D(rng, e, 0.0025, 1, cubic=False)
-        self.wrinkle = Field2D(rng, (e[0] * 2, e[1] * 2, e[2], e[3]), 0.2, 3, 0.4)
+        self.wrinkle = Field2D(rng, (e[0] * 2, e[1] * 2, e[2], e[3]), 0.2, 2, 0.3)
         self.dustf = Field2D(rng, e, 0.05, 3, 0.55)
         self.edge = Field2D(rng, e, 0.01, 2, 0.5)
         self.soil = srgb(*spec.soil_rgb) * (1.0 - 0.35 * spec.moisture)
@@ -117,7 +117,7 @@ class Ground:
             tread = (np.sin(lx / 0.012 * np.pi) > 0.0) * 0.003
             h = h - (sole | heel) * (0.008 + tread)
         if self.plastic:
-            film = 0.004 * self.wrinkle(x * 2.0, y) + 0.0004 * self.clod(x, y)
+            film = 0.003 * self.wrinkle(x * 2.0, y) + 0.0003 * self.fine(x, y)
             hole = self._hole_mask(x, y)
             h = np.where(self._bed(x) > -0.005, self._bed(x) + 0.006 + film, h) * (1 - hole) + \
                 (h - 0.004) * hole
@@ -164,13 +164,13 @@ class Ground:
             on = (self._bed(x) > -0.005) & (self._hole_mask(x, y) < 0.5)
             film = {"plastic_black": srgb(18, 18, 20), "plastic_white": srgb(226, 226, 220),
                     "plastic_silver": srgb(168, 170, 172)}[s.cover]
-            dust = np.clip(s.dust * (0.5 + 0.5 * self.dustf(x, y)) +
-                           0.4 * (1.0 - smoothstep(0.0, 0.05, self._hole_dist(x, y))), 0, 0.9)
-            pc = mix(film, self.soil * 1.1, dust * (0.25 + 0.3 * smoothstep(0.0, 1.5, grit)))
+            dust = np.clip(s.dust * smoothstep(-1.2, 1.8, self.dustf(x, y)) +
+                           0.35 * (1.0 - smoothstep(0.0, 0.04, self._hole_dist(x, y))), 0, 0.7)
+            pc = mix(film, self.soil * 1.1, dust * (0.3 + 0.3 * smoothstep(0.0, 1.5, grit)))
             c = np.where(on[:, None], pc, c)
-            gloss = {"plastic_black": (0.05, 30.0), "plastic_white": (0.04, 20.0),
+            gloss = {"plastic_black": (0.035, 30.0), "plastic_white": (0.04, 20.0),
                      "plastic_silver": (0.2, 25.0)}[s.cover]
-            ks = np.where(on, gloss[0] * (1 - 0.8 * dust), ks)
+            ks = np.where(on, gloss[0] * (1 - 0.5 * dust), ks)
             sh = np.where(on, gloss[1], sh)
         return c.astype(np.float32), ks.astype(np.float32), sh.astype(np.float32)
 

@@ -182,6 +182,6 @@ def shade(albedo: np.ndarray, normal: np.ndarray, pos: np.ndarray, view: np.ndar
     skyterm = sky_vis * (0.55 + 0.45 * np.clip(normal[:, 2], 0, 1))
     rad = albedo * (direct[:, None] * light.sun_rgb + skyterm[:, None] * light.sky_rgb +
                     (back[:, None] * light.sun_rgb) * albedo * 2.5)
-    env = ks * sky_vis * 0.5 * (ks > 0.045)
+    env = ks * sky_vis * 0.5 * smoothstep(0.02, 0.035, ks)
     rad += spec[:, None] * light.sun_rgb + env[:, None] * light.sky_rgb
     return rad.astype(np.float32)

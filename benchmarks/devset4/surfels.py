@@ -14,7 +14,7 @@ MATERIALS: dict[int, tuple[float, float, float]] = {
     WAX: (0.035, 40.0, 0.22),
     DRY: (0.018, 8.0, 0.10),
     STONE: (0.025, 12.0, 0.0),
-    TAPE: (0.045, 40.0, 0.0),
+    TAPE: (0.035, 40.0, 0.0),
 }
 """material id -> (specular reflectance, Blinn-Phong exponent, leaf transmittance)."""
 

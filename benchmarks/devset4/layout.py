@@ -244,6 +244,9 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
         for _ in range(int(rng.integers(1, 3))):
             px, py = rng.uniform(window[0], window[1]), rng.uniform(window[2], window[3])
             pr = rng.uniform(0.2, 0.35)
+            # the weeds have smothered the crop in the middle of the patch
+            plants = [p for p in plants if np.hypot(p.x - px, p.y - py) > 0.5 * pr
+                      or rng.random() < 0.3]
             for _ in range(int(rng.integers(25, 50))):
                 a, d = rng.uniform(0, 2 * np.pi), pr * np.sqrt(rng.random())
                 cl.append(ClutterSpec(str(rng.choice(kinds)), px + d * np.cos(a),

@@ -73,7 +73,11 @@ def _leaf_colour(var: Variety, s: np.ndarray, t: np.ndarray, rng: np.random.Gene
     c = mix(srgb(*var.base), body, smoothstep(0.0, 0.3, s))
     at = np.abs(t)
     midrib = np.exp(-(at / (0.05 + 0.06 * (1 - s))) ** 2) * (1 - smoothstep(0.7, 1.0, s))
-    lat = np.cos(np.pi * (s * 7.0 - at * 1.1)) ** 24 * (at > 0.08) * 0.22
+    lat = np.cos(np.pi * (s * 7.0 - at * 1.1))
+    lat *= lat
+    lat *= lat
+    lat *= lat
+    lat = lat * lat * lat * (at > 0.08) * 0.22  # cos^24
     c = mix(c, srgb(*var.base), np.clip(0.7 * midrib + lat * (1 - s), 0, 1))
     spread = var.margin_spread * (0.5 if young else 1.0)
     if spread > 0:

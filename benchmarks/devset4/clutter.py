@@ -259,9 +259,10 @@ def dead_leaf(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: float, z
     """A fallen lettuce leaf, dead: flat, crinkled, yellow-brown to dark brown, holed."""
     L = 2 * radius
     sh = LeafShape(L, L * rng.uniform(0.3, 0.45), elev=rng.uniform(-0.05, 0.15),
-                   droop=rng.uniform(-0.1, 0.2), cup=rng.uniform(-10, 14), ruffle=0.25,
-                   ruffle_freq=rng.uniform(3, 8), a=1.0, b=0.5, petiole=0.05,
-                   roll=rng.normal(0, 0.3), curl=rng.normal(0, 0.5))
+                   droop=rng.uniform(-0.1, 0.2), cup=rng.uniform(-10, 14), ruffle=0.1,
+                   ruffle_freq=rng.uniform(2, 4), a=1.0, b=0.5, petiole=0.05,
+                   roll=rng.normal(0, 0.3), curl=rng.normal(0, 0.5), crinkle=L * 0.03,
+                   crinkle_cell=rng.uniform(0.008, 0.015))
     a = rng.uniform(0, 2 * np.pi)
     base = np.array([x - radius * np.cos(a), y - radius * np.sin(a), z0 + 0.002])
     p, nn, s, t = sheet(base, a, sh, spacing, rng, z0)

@@ -198,8 +198,12 @@ def make_scene(condition: str, rng: np.random.Generator) -> Scene:
     row_gap = rng.uniform(0.28, 0.42) if c != "closed_canopy" else rng.uniform(0.27, 0.31)
     spacing = rng.uniform(0.25, 0.40) if c != "closed_canopy" else rng.uniform(0.25, 0.29)
     x_off = rng.normal(0, 0.04)
-    if c == "border":
-        x_off = float(rng.choice([-1, 1])) * rng.uniform(0.08, 0.2)
+    if c == "border":  # put one row right on the left or right image edge
+        n_rows = max(n_rows, 2)
+        left = rng.random() < 0.5
+        edge = window[0] if left else window[1]
+        k = 0 if left else n_rows - 1  # the other rows lie inside the frame
+        x_off = edge + rng.normal(0, 0.04) - (k - (n_rows - 1) / 2) * row_gap
     missing = 0.0 if c == "closed_canopy" else 0.08
     pos = _rows(rng, window, n_rows, row_gap, spacing, x_off, missing)
     reach = 0.45  # plants further outside the window than this are not built

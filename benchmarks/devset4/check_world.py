@@ -19,6 +19,8 @@ import numpy as np
 from benchmarks.devset4.world import CONDITIONS, draw_truth, render, render_with_clutter
 
 OUT = Path("/tmp/devset4_look")
+CLUTTERED = ("weeds_chlorotic", "weeds_dense", "straw_mulch", "dead_leaves", "soil_clutter",
+             "young_weedy")
 
 
 def main(seed: int = 0) -> int:
@@ -49,6 +51,8 @@ def main(seed: int = 0) -> int:
         if not np.array_equal(img, again) or heads != heads2:
             failures.append(f"{cond}: not deterministic")
         kinds = sorted({c.kind for c in clutter})
+        if cond in CLUTTERED and len(clutter) < 5:
+            failures.append(f"{cond}: only {len(clutter)} clutter objects")
         print(f"{cond:16s} {times[-1]:5.2f} s  heads {len(heads):2d} "
               f"(>=0.5 visible {sum(hd.visible_fraction >= 0.5 for hd in heads):2d})  "
               f"clutter {len(clutter):4d} {','.join(kinds)}")

@@ -5,7 +5,7 @@ fixed scene."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,7 +58,6 @@ class Scene:
     drip_tapes: list[float]
     sensor: SensorSettings
     window: tuple[float, float, float, float]
-    extras: list[ClutterSpec] = field(default_factory=list)
 
 
 def _camera(rng: np.random.Generator, tilt_deg: float = 2.5, shift: float = 0.02

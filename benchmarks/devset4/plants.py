@@ -198,4 +198,5 @@ def mature_lettuce(buf: SurfelBuffer, rng: np.random.Generator, x: float, y: flo
                        lobe_depth=var.lobe_depth * 0.6, a=1.2, b=0.4, petiole=0.05,
                        crinkle=0.002, crinkle_cell=0.012)
         _add_leaf(buf, rng, var, base, a, sh, spacing, rng.uniform(1.0, 1.2), False, z0)
-    return PlantResult(float(bx), float(by), float(top), float(rb * np.sqrt(el) ** 0.0))
+    # the head's semi-axes are rb*sqrt(el) and rb/sqrt(el): their geometric mean is rb
+    return PlantResult(float(bx), float(by), float(top), float(rb))

@@ -4,7 +4,8 @@ Renders one frame per condition, checks image shape and dtype, determinism (the 
 renders the identical image), that truth heads project inside or near the image, and that an
 unknown condition raises ValueError; writes a contact sheet to /tmp/devset4_look/sheet.png.
 
-Run from the repository root: ``python -m benchmarks.devset4.check_world [seed]``.
+Run ``python -m benchmarks.devset4.check_world [seed]`` from the repository root, or
+``python benchmarks/devset4/check_world.py [seed]``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from benchmarks.devset4.world import CONDITIONS, draw_truth, render, render_with_clutter
+ROOT = Path(__file__).resolve().parents[2]
+"""The repository root (so ``python benchmarks/devset4/check_world.py`` works too)."""
 
 OUT = Path("/tmp/devset4_look")
 CLUTTERED = ("weeds_chlorotic", "weeds_dense", "straw_mulch", "dead_leaves", "soil_clutter",
@@ -25,6 +27,10 @@ CLUTTERED = ("weeds_chlorotic", "weeds_dense", "straw_mulch", "dead_leaves", "so
 
 def main(seed: int = 0) -> int:
     """Run the checks; returns a process exit code (0 = all passed)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from benchmarks.devset4.world import CONDITIONS, draw_truth, render, render_with_clutter
+
     OUT.mkdir(parents=True, exist_ok=True)
     tiles = []
     failures = []

@@ -54,6 +54,7 @@ camera_node:
       rosette_fallback: true
       young_head_diameter_min_m: 0.10
       plant_overlap_max: 0.2
+      stage_ratio_min: 0.45   # a candidate this much smaller than a ball on its plant is a leaf; 0 = off
       plant_centre_offset_max: 0.25   # open soil: a ball this far off its plant's centre is a leaf; 1 = off
       rosette_max_cover: 0.3
       min_confidence: 0.3

@@ -127,6 +127,21 @@ def test_one_head_per_plant_keeps_the_larger_ball_of_a_plant() -> None:
     assert one_head_per_plant([big, near, far], 0.7, 0.2) == [0, 2]
 
 
+def test_one_head_per_plant_by_growth_stage() -> None:
+    """Heads of one planting are of one stage: a candidate under stage_ratio_min (0.45) of a
+    larger ball's radius and within that ball's largest plant (radius / ball_fraction_min =
+    30 / 0.33 = 91 px) is a wrapper leaf of it, though farther than two plants' overlap
+    allows; one of a head's size at that distance, or a small one beyond the plant, is a
+    head; stage_ratio_min 0 is the rule off."""
+    big, patch = (100.0, 100.0, 30.0), (100.0, 170.0, 12.0)  # 70 px, 12 < 0.45 x 30
+    assert one_head_per_plant([big, patch], 0.7, 0.2, 0.33, 0.45) == [0]
+    assert one_head_per_plant([big, patch], 0.7, 0.2, 0.33, 0.0) == [0, 1]
+    neighbour = (100.0, 170.0, 20.0)  # 20 >= 0.45 x 30: a head of the same stage
+    assert one_head_per_plant([big, neighbour], 0.7, 0.2, 0.33, 0.45) == [0, 1]
+    beyond = (100.0, 195.0, 12.0)  # 95 px: outside the big ball's largest plant
+    assert one_head_per_plant([big, beyond], 0.7, 0.2, 0.33, 0.45) == [0, 1]
+
+
 def test_small_pale_blobs_and_thin_lines_are_not_heads() -> None:
     """Pale things of the wrong size or shape (a 2 cm blob, a midrib-like line, an elongated
     ellipse) are rejected; a proper ball next to them is kept."""

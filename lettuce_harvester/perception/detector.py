@@ -32,13 +32,14 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    replaced by its palest parts (Otsu's threshold of the ball score over the blob).
    A candidate darker than the leaf pixels around it is refused (soil seen through a canopy
    gap: a ball is paler, so brighter, than its own leaves); one head per plant: a smaller
-   candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or a
-   second one in a single-plant blob on open soil within the larger ball's largest plant
-   (ball radius / ``ball_fraction_min``), is a wrapper leaf; so is a ball whose disc stays
-   more than ``plant_centre_offset_max`` of its plant's radius from the centre of a plant
-   standing alone (a round, solid vegetation blob of a plant's size inside the image, at
-   any canopy cover): a head sits at the centre of its rosette, and a plant left without a
-   head by this gets one at its centroid;
+   candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or
+   smaller than ``stage_ratio_min`` of it within its largest plant (ball radius /
+   ``ball_fraction_min``: one planting is of one growth stage), or a second one in a
+   single-plant blob on open soil within the larger ball's largest plant, is a wrapper
+   leaf; so is a ball whose disc stays more than ``plant_centre_offset_max`` of its plant's
+   radius from the centre of a plant standing alone (a round, solid vegetation blob of a
+   plant's size inside the image, at any canopy cover): a head sits at the centre of its
+   rosette, and a plant left without a head by this gets one at its centroid;
 5. ball-less plant fallback: a round vegetation blob from ``young_head_diameter_min_m`` up
    without an accepted ball (a young head, or one whose ball is hidden), outlined by soil,
    gives a head at its centre, with a lower confidence; below heading size it must be as
@@ -196,17 +197,23 @@ def _u8(mask: np.ndarray) -> np.ndarray:
 
 
 def one_head_per_plant(balls: list[tuple[float, float, float]], ball_fraction_max: float,
-                       overlap_max: float) -> list[int]:
+                       overlap_max: float, ball_fraction_min: float = 1.0,
+                       stage_ratio_min: float = 0.0) -> list[int]:
     """Indices (ascending) of the ball candidates (u, v, radius; px) that are heads of their own
     plant. Two real heads' plants, each of radius >= ball radius / ``ball_fraction_max``,
     overlap by at most ``overlap_max`` of the sum of their radii, so two centres nearer than
     (1 - overlap_max) (r_i + r_j) / ball_fraction_max are on one plant, whose ball is the
-    larger: the smaller pale patch is a wrapper leaf (or a piece of the same ball)."""
+    larger: the smaller pale patch is a wrapper leaf (or a piece of the same ball). Heads of
+    one planting are of one growth stage: a candidate smaller than ``stage_ratio_min`` times
+    a kept ball, within that ball's largest plant (its radius / ``ball_fraction_min``), is a
+    wrapper leaf of it too (0 = off)."""
     factor = (1.0 - overlap_max) / ball_fraction_max
     kept: list[int] = []
     for k in sorted(range(len(balls)), key=lambda i: -balls[i][2]):
         u, v, r = balls[k]
-        if all(math.hypot(u - balls[j][0], v - balls[j][1]) >= factor * (r + balls[j][2])
+        if all((d := math.hypot(u - balls[j][0], v - balls[j][1])) >= factor * (r + balls[j][2])
+               and not (r < stage_ratio_min * balls[j][2]
+                        and d < balls[j][2] / ball_fraction_min)
                for j in kept):
             kept.append(k)
     return sorted(kept)
@@ -260,6 +267,11 @@ class DetectorParams:
                                      "most this share of the sum of their radii, so a ball "
                                      "candidate nearer to a larger one lies on that head's "
                                      "wrapper leaves and is dropped; 1 = off", 0.0, 1.0)
+    stage_ratio_min: float = param(0.45, "heads of one planting are of one growth stage: a "
+                                   "ball candidate whose radius is below this share of a "
+                                   "larger ball's, within that ball's largest plant (its "
+                                   "radius / ball_fraction_min), is a wrapper leaf of it; 0 = "
+                                   "off", 0.0, 1.0)
     plant_centre_offset_max: float = param(0.25, "on open soil a head sits at the centre of "
                                            "its rosette: a ball whose edge is farther than "
                                            "this share of its isolated plant's radius from "
@@ -633,7 +645,8 @@ class LettuceDetector:
 
         if p.plant_overlap_max < 1.0:
             keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
-                                         p.ball_fraction_max, p.plant_overlap_max))
+                                         p.ball_fraction_max, p.plant_overlap_max,
+                                         p.ball_fraction_min, p.stage_ratio_min))
         if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
             keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
         if heads and p.plant_centre_offset_max < 1.0:  # (plants standing alone only)

@@ -1,0 +1,109 @@
+"""detect-fit on a world the detector was not made with: the fourth development world.
+
+    python benchmarks/bench_detect_fit_devset4.py [--fit 5] [--held 11] [--seed 0]
+        [--conditions weeds_chlorotic young_weedy red_varieties closed_canopy dead_leaves
+         nominal] [--jobs 2]
+
+Per condition of ``benchmarks/devset4`` (written by a helper who read neither the detector
+nor the package's renderer): ``--fit`` frames are labelled with their truth head centres
+(heads at least half in the frame, as a user would label them) and fitted with
+``perception.fit.fit`` from the defaults of ``config/camera.yaml``; ``--held`` other frames
+of the same condition are scored with the defaults and with the fitted parameters, by the
+development worlds' rules (``benchmarks/dev_bench.py``: heads at least half in the frame are
+required, match radius max(40 px, ball radius px)). Prints per condition the fit time and
+evaluations, F1 on the fit frames before / after, and recall / precision / F1 on the held
+frames, defaults against fitted; then the totals. This is the issue's "detect-fit on 5
+labelled images beats the defaults on held-out images of the same scene type" on frames from
+outside the package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.dev_bench import score_frame
+from benchmarks.devset4.world import CONDITIONS, render
+from lettuce_harvester.perception.detector import (
+    DetectorParams,
+    LettuceDetector,
+    load_camera_config,
+)
+from lettuce_harvester.perception.fit import Sample, fit
+from lettuce_harvester.perception.image_setup import setup_for
+from lettuce_harvester.perception.labels import LabelPoint
+
+DEFAULT_CONDITIONS = ("weeds_chlorotic", "young_weedy", "red_varieties", "closed_canopy",
+                      "dead_leaves", "nominal")
+
+
+def _render(job: tuple[str, int]) -> tuple[np.ndarray, Any, Any]:
+    return render(*job)
+
+
+def _counts(frames: list[tuple[np.ndarray, Any, Any]], params: DetectorParams
+            ) -> tuple[int, int, int]:
+    """(required heads, counted detections, matches) over ``frames``."""
+    req = det = tp = 0
+    for image, heads, camera in frames:
+        found = LettuceDetector(params, camera).detect(image).heads
+        sc = score_frame(np.array([[h.u, h.v] for h in found], float).reshape(-1, 2), heads)
+        req, det, tp = req + sc["required"], det + sc["detected"], tp + sc["matched"]
+    return req, det, tp
+
+
+def _rpf(req: int, det: int, tp: int) -> str:
+    r, p = tp / max(1, req), tp / max(1, det)
+    return f"{r:.3f} {p:.3f} {2 * r * p / max(1e-9, r + p):.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line entry: prints the table; 0, or 2 for an unknown condition."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--fit", type=int, default=5, help="labelled frames fitted on")
+    ap.add_argument("--held", type=int, default=11, help="other frames scored")
+    ap.add_argument("--seed", type=int, default=0, help="first frame seed")
+    ap.add_argument("--conditions", nargs="+", default=list(DEFAULT_CONDITIONS))
+    ap.add_argument("--jobs", type=int, default=2, help="render processes")
+    a = ap.parse_args(argv)
+    unknown = [c for c in a.conditions if c not in CONDITIONS]
+    if unknown:
+        print(f"unknown condition(s) {unknown}; known: {', '.join(CONDITIONS)}",
+              file=sys.stderr)
+        return 2
+    _, base = load_camera_config()
+    n = a.fit + a.held
+    total = {"default": [0, 0, 0], "fitted": [0, 0, 0]}
+    print(f"{'condition':16} {'fit s':>6} {'evals':>5}  fit F1 before/after   "
+          f"held default R P F1     held fitted R P F1")
+    with ProcessPoolExecutor(max(1, a.jobs)) as pool:
+        for cond in a.conditions:
+            frames = list(pool.map(_render, [(cond, a.seed + k) for k in range(n)]))
+            samples = [Sample(f"{cond}_{a.seed + k}", image, setup_for(camera, 640, 480),
+                              [LabelPoint(h.u, h.v) for h in heads
+                               if h.visible_fraction >= 0.5])
+                       for k, (image, heads, camera) in enumerate(frames[:a.fit])]
+            t0 = time.perf_counter()
+            res = fit(samples, base)
+            seconds = time.perf_counter() - t0
+            held = frames[a.fit:]
+            d, f = _counts(held, base), _counts(held, res.params)
+            for key, c in (("default", d), ("fitted", f)):
+                total[key] = [x + y for x, y in zip(total[key], c, strict=True)]
+            print(f"{cond:16} {seconds:6.1f} {res.evaluations:5d}  {res.before.f1:.3f} -> "
+                  f"{res.after.f1:.3f}        {_rpf(*d)}     {_rpf(*f)}", flush=True)
+    print(f"{'total':16} {'':6} {'':5}  {'':22} {_rpf(*total['default'])}     "
+          f"{_rpf(*total['fitted'])}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -37,8 +37,9 @@ def _score(condition: str, seed: int, params: DetectorParams) -> tuple[int, int]
 def test_blanched_hearts_are_found_when_the_route_is_on(condition: str, seed: int,
                                                         more: int) -> None:
     """With ``blanched_ratio_min`` 0.08 at least ``more`` more heads of the frame are found
-    than with the route off (the default), with no more false positives (on open soil the
-    ball-less plant fallback finds many of these heads at their plant's centre anyway)."""
+    than with the route off (the default), with no more false positives (where plants stand
+    apart on soil, whatever the frame's cover, the ball-less plant fallback finds many of
+    these heads at their plant's centre anyway: pale_centre seed 4 now gains one head)."""
     _, params = load_camera_config()
     off = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.0))
     on = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.08))

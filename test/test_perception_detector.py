@@ -281,14 +281,40 @@ def test_pale_patch_off_its_plants_centre_is_not_the_head(seed: int) -> None:
     assert np.hypot(got[0][0] - 252, got[0][1] - 240) <= 2.0
 
 
+def test_centred_ball_survives_a_larger_patch_off_its_plants_centre() -> None:
+    """A plant whose centred ball (r = 24 px) is smaller than a pale patch off its centre
+    (r = 30 px, 56 px away): the off-centre rule runs before the one-ball-per-plant rules, so
+    the patch claims nothing and the ball is the head (at the ball, not at the centroid);
+    a plant whose only candidate is off-centre gets its centroid head only when that head's
+    confidence (0.5 x the plant's solidity) reaches min_confidence."""
+    rng = np.random.default_rng(4)
+    img = np.empty((480, 640, 3), np.float32)
+    img[:] = (70, 100, 125)
+    img += 2.0 * cv2.GaussianBlur(rng.normal(0, 8, (480, 640)).astype(np.float32),
+                                  (0, 0), 1.5)[..., None]
+    yy, xx = np.mgrid[:480, :640]
+    leaf = np.hypot(xx - 320, yy - 240) <= 95
+    img[leaf] = (40, 120, 50)
+    img[leaf] += rng.normal(0, 12, (int(np.count_nonzero(leaf)), 3))
+    img[np.hypot(xx - 320, yy - 240) <= 24] = (150, 225, 185)  # the ball
+    img[np.hypot(xx - 376, yy - 240) <= 30] = (150, 225, 185)  # the patch
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    res = LettuceDetector().detect(img)
+    assert [(round(h.u), round(h.v)) for h in res.heads] == [(320, 240)]
+    assert res.heads[0].confidence > 0.6 and res.counts.get("rejected_off_centre") == 1
+    patch_only = _patch_beside_a_hidden_head(0)
+    strict = dataclasses.replace(DetectorParams(), min_confidence=0.6)
+    assert all(np.hypot(h.u - 200, h.v - 240) > 30
+               for h in LettuceDetector(strict).detect(patch_only).heads)
+
+
 def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
     """Two plants grown into one elongated leaf blob, or a plant cut by the image border, are
     not judged by the plant's centre (the blob's centroid is not a head's): their balls are
     kept; a patch off the centre of a round single plant is dropped; a plant whose only
     candidate was such a patch gets a head at its centre."""
     det = LettuceDetector()
-    gsd = det._gsd_centre * 2.0  # work scale: half the 640 px frame
-    veg = np.zeros((240, 320), np.uint8)
+    veg = np.zeros((240, 320), np.uint8)  # work scale: half the 640 px frame
     cv2.circle(veg, (70, 120), 34, 255, -1)
     cv2.circle(veg, (128, 120), 34, 255, -1)  # 58 px apart: an elongated two-plant blob
     cv2.circle(veg, (250, 120), 36, 255, -1)  # one round plant
@@ -299,7 +325,7 @@ def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
              (250.0, 150.0, 6.0, 0.5),  # a patch 30 px off that centre
              (318.0, 12.0, 8.0, 0.6),  # off the cut plant's centroid, but it is cut
              (190.0, 214.0, 5.0, 0.5)]  # the only candidate on the last plant: a patch
-    keep, centres = det._centred_on_plant(veg, heads, gsd)
+    keep, centres = det._centred_on_plant(veg, heads, 2.0, 2.0)
     assert keep == [0, 1, 2, 4]
     assert len(centres) == 1
     u, v, r, conf = centres[0]
@@ -308,23 +334,24 @@ def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
 
 
 def _heading_frame(seed: int, canopy: bool) -> np.ndarray:
-    """Soil with a ball-less plant of heading size (r = 80 px, 0.25 m, at (470, 330)) and a
-    small round leaf cluster (r = 38 px, 0.12 m, at (380, 120)); ``canopy``: the left 40 % of
-    the frame is a leaf canopy holding a ball (r = 40 px at (130, 240)), so that the frame
-    is half leaves."""
+    """Soil with a ball-less plant of heading size (r = 80 px, 0.25 m, at (470, 330)), a
+    smaller one (r = 56 px, 0.18 m, at (560, 110)) and a small round leaf cluster (r = 38 px,
+    0.12 m, at (380, 120)); ``canopy``: the left 40 % of the frame is a leaf canopy holding a
+    ball (r = 50 px at (130, 240)), so that the frame is half leaves."""
     rng = np.random.default_rng(seed)
     img = np.empty((480, 640, 3), np.float32)
     img[:] = (70, 100, 125)
     img += 2.0 * cv2.GaussianBlur(rng.normal(0, 8, (480, 640)).astype(np.float32),
                                   (0, 0), 1.5)[..., None]
     yy, xx = np.mgrid[:480, :640]
-    leaf = (np.hypot(xx - 380, yy - 120) <= 38) | (np.hypot(xx - 470, yy - 330) <= 80)
+    leaf = ((np.hypot(xx - 380, yy - 120) <= 38) | (np.hypot(xx - 470, yy - 330) <= 80)
+            | (np.hypot(xx - 560, yy - 110) <= 56))
     if canopy:
         leaf |= xx < 260
     img[leaf] = (40, 120, 50)
     img[leaf] += rng.normal(0, 12, (int(np.count_nonzero(leaf)), 3))
     if canopy:
-        img[np.hypot(xx - 130, yy - 240) <= 40] = (150, 225, 185)
+        img[np.hypot(xx - 130, yy - 240) <= 50] = (150, 225, 185)
     img += rng.normal(0, 2, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
 
@@ -334,13 +361,16 @@ def test_ball_less_plants_in_a_heading_frame_are_of_heading_size(seed: int) -> N
     """In a frame mostly of leaves (cover above rosette_max_cover: a heading crop) a plant
     standing alone on soil without a visible ball is still a head when it is of a heading
     plant's size, while a small round leaf cluster (a weed, or a young plant of another
-    planting) is not; on a frame of mostly soil both are young heads."""
+    planting, under head_diameter_min_m) is not, nor a plant above that but smaller than the
+    smallest plant the frame's ball grows on (ball radius / ball_fraction_max, ~65 px); on a
+    frame of mostly soil all three are young heads."""
     res = LettuceDetector().detect(_heading_frame(seed, canopy=True))
     assert res.canopy_cover > DetectorParams().rosette_max_cover
     assert sorted((round(h.u), round(h.v)) for h in res.heads) == [(130, 240), (470, 330)]
-    assert res.counts.get("rosette_stage") == 1
+    assert res.counts.get("rosette_stage") == 2
     res = LettuceDetector().detect(_heading_frame(seed, canopy=False))
-    assert sorted((round(h.u), round(h.v)) for h in res.heads) == [(380, 120), (470, 330)]
+    assert sorted((round(h.u), round(h.v)) for h in res.heads) == [(380, 120), (470, 330),
+                                                                   (560, 110)]
 
 
 def test_weeds_only_frame_has_no_heads() -> None:

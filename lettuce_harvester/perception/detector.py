@@ -173,6 +173,11 @@ PLANT_SOLIDITY_MIN = 0.7
 rosette fallback's bound): lobed frame leaves leave bays; two plants grown together are told
 by their elongation."""
 
+TILTED_GSD_RATIO = 1.1
+"""A camera whose coarsest ground sampling in the frame is this many times the centre's is
+tilted (about 7 deg from straight down): the plant-centre rule is off, because parallax then
+moves head tops off their plants' centres by more than in a straight-down view."""
+
 PALER_CORE_ROUNDS = 3
 """How many times a ball-mask blob too large for a ball is split at Otsu's threshold of its
 ball score (``LettuceDetector._paler_core``)."""
@@ -272,12 +277,14 @@ class DetectorParams:
                                    "larger ball's, within that ball's largest plant (its "
                                    "radius / ball_fraction_min), is a wrapper leaf of it; 0 = "
                                    "off", 0.0, 1.0)
-    plant_centre_offset_max: float = param(0.25, "on open soil a head sits at the centre of "
-                                           "its rosette: a ball whose edge is farther than "
-                                           "this share of its isolated plant's radius from "
-                                           "the plant's centre is a wrapper-leaf patch and "
-                                           "is dropped (the rosette fallback may then find "
-                                           "the plant); 1 = off", 0.0, 1.0)
+    plant_centre_offset_max: float = param(0.25, "a head sits at the centre of its rosette: "
+                                           "a ball whose edge is farther than this share "
+                                           "of the radius of its plant, standing alone on "
+                                           "soil, from that plant's centre is a wrapper-leaf "
+                                           "patch and is dropped, and a plant left without a "
+                                           "head gets one at its centroid (with "
+                                           "rosette_fallback); not for a tilted camera; 1 = "
+                                           "off", 0.0, 1.0)
     blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r / (g + 8) is more than "
                                       "this above the mean of the leaves around it (about "
                                       "a plant) and that is brighter than they are is a ball "
@@ -313,9 +320,9 @@ class DetectorParams:
     rosette_max_cover: float = param(0.3, "a frame whose vegetation cover exceeds this is "
                                      "of a heading crop: a ball-less round blob there is a "
                                      "head only if it is of a heading plant's size (at least "
-                                     "head_diameter_min_m, and the smallest plant the balls "
-                                     "seen in the frame grow on); the one-ball-per-plant-blob "
-                                     "rule runs at most at this cover", 0.0, 1.0)
+                                     "head_diameter_min_m, and the smallest plant the "
+                                     "frame's median ball grows on); the one-ball-per-plant-"
+                                     "blob rule runs at most at this cover", 0.0, 1.0)
     min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
     head_height_m: float = param(0.0, "height above the ground of the heads as the camera sees "
                                  "them (the ball's outline), m, set by the growth stage "
@@ -480,6 +487,7 @@ class LettuceDetector:
         self._warner = _RateLimitedWarner(self.params.warn_interval_s, clock)
         self._work_xy = (1.0, 1.0)  # input px per work px of the frame being processed
         self._oblique = False
+        self._tilted = False
         z = self.params.head_height_m
         if scale is not None:  # size checks from the hint, constant over the image
             self._gsd_centre = scale.metres_per_pixel
@@ -502,6 +510,9 @@ class LettuceDetector:
         gsd_far = float(np.max(grid)) if len(grid) else gsd
         jac = ground_jacobian(self.camera, centre[0, 0], centre[0, 1], z)
         self._oblique = gsd_far > 1.01 * gsd or anisotropy(jac) > 1.01
+        # tilted enough that parallax moves a head's top off its plant's centre by more than
+        # in a straight-down view (about 7 deg: the far ground sampling 10 % coarser)
+        self._tilted = gsd_far > TILTED_GSD_RATIO * gsd
 
     @property
     def bad_input_counts(self) -> dict[str, int]:
@@ -643,23 +654,30 @@ class LettuceDetector:
                 counts[kind] = counts.get(kind, 0) + len(heads) - len(keep)
                 heads, cut = [heads[k] for k in keep], [cut[k] for k in keep]
 
+        centres: list[tuple[float, float, float, float]] = []
+        if heads and p.plant_centre_offset_max < 1.0 and not self._tilted:
+            # first, so that an off-centre patch claims no plant in the rules below
+            keep, centres = self._centred_on_plant(veg, heads, sx, sy)
+            keep_only(keep, "rejected_off_centre")
         if p.plant_overlap_max < 1.0:
             keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
-                                         p.ball_fraction_max, p.plant_overlap_max,
-                                         p.ball_fraction_min, p.stage_ratio_min))
+                                         p.ball_fraction_max, p.plant_overlap_max))
+        if p.stage_ratio_min > 0.0:
+            keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
+                                         p.ball_fraction_max, 1.0, p.ball_fraction_min,
+                                         p.stage_ratio_min), "rejected_stage")
         if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
             keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
-        if heads and p.plant_centre_offset_max < 1.0:  # (plants standing alone only)
-            keep, centres = self._centred_on_plant(veg, heads, gsd)
-            keep_only(keep, "rejected_off_centre")
-            if centres:
-                counts["plant_centre"] = len(centres)
-                heads += centres
-                cut += [(False, 1.0)] * len(centres)
         counts["balls"] = len(heads)
         if p.rosette_fallback:
+            ball_radii = [r for _, _, r, _ in heads]
+            for centre in centres:  # plants whose only candidates were off their centre
+                if centre[3] >= p.min_confidence:
+                    heads.append(centre)
+                    cut.append((False, 1.0))
+                    counts["plant_centre"] = counts.get("plant_centre", 0) + 1
             for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts,
-                                                                    cover):
+                                                                    cover, ball_radii):
                 heads.append((u, v, r, conf))
                 cut.append((at_border, visible))
         t = lap("measure", t)
@@ -1112,8 +1130,7 @@ class LettuceDetector:
 
     def _one_ball_per_plant_blob(self, veg: np.ndarray,
                                  heads: list[tuple[float, float, float, float]],
-                                 gsd: float
-                          ) -> tuple[list[int], list[tuple[float, float, float, float]]]:
+                                 gsd: float) -> list[int]:
         """On open soil each plant is its own vegetation blob and holds one head: of the
         balls in one blob that is a single plant (no larger than the largest plant, and
         convex: two plants grown together make a waist), the balls are kept largest first and
@@ -1156,30 +1173,34 @@ class LettuceDetector:
 
     def _centred_on_plant(self, veg: np.ndarray,
                           heads: list[tuple[float, float, float, float]],
-                          gsd: float
+                          sx: float, sy: float
                           ) -> tuple[list[int], list[tuple[float, float, float, float]]]:
-        """On open soil a plant standing alone is a round vegetation blob (its enclosed ball
-        filled in) with its head at the centre; its frame leaves spread all round. A ball
-        candidate whose disc stays farther than ``plant_centre_offset_max`` x the plant's
-        radius from the plant's centroid lies on a wrapper leaf beside the head. Only blobs
-        that are one plant are judged: inside the image, no larger than the largest plant,
-        solid and round (two plants grown together are elongated). Returns the indices
-        (ascending) of the heads kept, and for each such plant left without a head and of a
-        head's plant size, a head at its centroid (u, v, ball radius px, confidence: the
-        rosette fallback's); work-scale px."""
+        """A plant standing alone on soil is a round vegetation blob (the ball and other holes
+        its leaves enclose filled in) with its head at the centre: its frame leaves spread
+        all round. A ball candidate whose disc stays farther than
+        ``plant_centre_offset_max`` x the plant's radius from the plant's centroid lies on a
+        wrapper leaf beside the head. Only blobs that are one plant are judged, at any
+        canopy cover: inside the image, no larger than the largest plant (at the blob's own
+        ground sampling), solid (``PLANT_SOLIDITY_MIN``) and round (two plants grown
+        together are elongated). Returns the indices (ascending) of the heads kept, and for
+        each such plant left without a head and at least of young-head size, a head at its
+        centroid (u, v, ball radius px, confidence ``0.5 x solidity``, the rosette
+        fallback's); work-scale px."""
         p = self.params
         filled = fill_holes(veg)
         _, labels, stats, centroids = cv2.connectedComponentsWithStats(filled, connectivity=8)
         h, w = veg.shape
-        plant_area_max = math.pi * (0.5 * p.head_diameter_max_m / gsd) ** 2 * 1.2
         margin = p.border_margin_px
         verdict: dict[int, bool] = {}  # label -> is one plant
         solidity: dict[int, float] = {}
+        gsd_at: dict[int, float] = {}  # label -> metres per work px at its centroid
 
         def one_plant(lab: int) -> bool:
             x, y, bw, bh, area = (int(a) for a in stats[lab])
-            if (area > plant_area_max or x <= margin or y <= margin
-                    or x + bw >= w - margin or y + bh >= h - margin):
+            if x <= margin or y <= margin or x + bw >= w - margin or y + bh >= h - margin:
+                return False
+            gsd_at[lab] = float(self._local_gsd([tuple(centroids[lab])], sx, sy)[0])
+            if area > 1.2 * math.pi * (0.5 * p.head_diameter_max_m / gsd_at[lab]) ** 2:
                 return False
             blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
             contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -1188,14 +1209,17 @@ class LettuceDetector:
             common = math.hypot(m["mu20"] - m["mu02"], 2.0 * m["mu11"])
             lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
             lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
-            solidity[lab] = area / hull if hull > 0 else 0.0
+            solidity[lab] = min(1.0, area / hull) if hull > 0 else 0.0
             return (solidity[lab] >= PLANT_SOLIDITY_MIN and lam2 > 0
                     and math.sqrt(lam1 / lam2) <= p.max_elongation)
+
+        def label_at(u: float, v: float) -> int:
+            return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
 
         keep: list[int] = []
         dropped: set[int] = set()  # labels of plants that lost a candidate
         for k, (u, v, r, _) in enumerate(heads):
-            lab = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+            lab = label_at(u, v)
             if lab == 0:
                 keep.append(k)
                 continue
@@ -1209,21 +1233,19 @@ class LettuceDetector:
             else:
                 dropped.add(lab)
         # a plant left without a head: its head is at its centre (its ball did not show)
-        held = {int(labels[min(h - 1, max(0, round(heads[k][1]))),
-                           min(w - 1, max(0, round(heads[k][0])))]) for k in keep}
-        r_lo = 0.5 * p.young_head_diameter_min_m / gsd
-        r_hi = 0.6 * p.head_diameter_max_m / gsd
+        held = {label_at(heads[k][0], heads[k][1]) for k in keep}
         centres = []
         for lab in sorted(dropped - held):
             plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)
-            if r_lo <= plant_r <= r_hi:
+            if plant_r >= 0.8 * 0.5 * p.young_head_diameter_min_m / gsd_at[lab]:
                 cu, cv_ = centroids[lab]
                 centres.append((float(cu), float(cv_), plant_r * 0.5 * (
                     p.ball_fraction_min + p.ball_fraction_max), 0.5 * solidity[lab]))
         return keep, centres
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
-                  gsd: float, counts: dict[str, int], cover: float = 0.0
+                  gsd: float, counts: dict[str, int], cover: float = 0.0,
+                  ball_radii: list[float] | None = None
                   ) -> list[tuple[float, float, float, float, bool, float]]:
         """Head-sized round vegetation blobs holding no ball: centre of their largest
         inscribed disc region (distance-transform peaks, split by watershed), or of the circle
@@ -1234,14 +1256,14 @@ class LettuceDetector:
         r_max = 0.5 * p.head_diameter_max_m / gsd
         # a frame mostly of leaves is of a heading crop, one planting and growth stage: a
         # ball-less plant there is of a heading plant's size (head_diameter_min_m) and at
-        # least as large as the smallest plant the balls seen grow on (median ball radius /
-        # ball_fraction_max); on mostly soil young plants of any size are looked for
+        # least as large as the smallest plant the frame's median ball grows on (its radius
+        # / ball_fraction_max); on mostly soil young plants of any size are looked for
         stage_r_min = 0.0
         if cover > p.rosette_max_cover:
             stage_r_min = 0.5 * p.head_diameter_min_m / gsd
-            if balls:
-                stage_r_min = max(stage_r_min, float(np.median([b[2] for b in balls]))
-                                  / p.ball_fraction_max)
+            if ball_radii:
+                stage_r_min = max(stage_r_min,
+                                  float(np.median(ball_radii)) / p.ball_fraction_max)
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
         out: list[tuple[float, float, float, float, bool, float]] = []
         h, w = veg.shape

@@ -1191,15 +1191,22 @@ class LettuceDetector:
         _, labels, stats, centroids = cv2.connectedComponentsWithStats(filled, connectivity=8)
         h, w = veg.shape
         margin = p.border_margin_px
-        verdict: dict[int, bool] = {}  # label -> is one plant
         solidity: dict[int, float] = {}
-        gsd_at: dict[int, float] = {}  # label -> metres per work px at its centroid
+
+        def label_at(u: float, v: float) -> int:
+            return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+
+        head_labels = [label_at(u, v) for u, v, _, _ in heads]
+        judged = sorted(set(head_labels) - {0})
+        # metres per work px at each plant's centroid (one call for all)
+        gsd_at = dict(zip(judged, (float(g) for g in self._local_gsd(
+            [(float(centroids[lab][0]), float(centroids[lab][1])) for lab in judged], sx, sy)),
+            strict=True))
 
         def one_plant(lab: int) -> bool:
             x, y, bw, bh, area = (int(a) for a in stats[lab])
             if x <= margin or y <= margin or x + bw >= w - margin or y + bh >= h - margin:
                 return False
-            gsd_at[lab] = float(self._local_gsd([tuple(centroids[lab])], sx, sy)[0])
             if area > 1.2 * math.pi * (0.5 * p.head_diameter_max_m / gsd_at[lab]) ** 2:
                 return False
             blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
@@ -1213,18 +1220,13 @@ class LettuceDetector:
             return (solidity[lab] >= PLANT_SOLIDITY_MIN and lam2 > 0
                     and math.sqrt(lam1 / lam2) <= p.max_elongation)
 
-        def label_at(u: float, v: float) -> int:
-            return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
-
+        verdict = {lab: one_plant(lab) for lab in judged}  # label -> is one plant
         keep: list[int] = []
         dropped: set[int] = set()  # labels of plants that lost a candidate
-        for k, (u, v, r, _) in enumerate(heads):
-            lab = label_at(u, v)
+        for k, ((u, v, r, _), lab) in enumerate(zip(heads, head_labels, strict=True)):
             if lab == 0:
                 keep.append(k)
                 continue
-            if lab not in verdict:
-                verdict[lab] = one_plant(lab)
             cu, cv_ = centroids[lab]
             plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)
             if (not verdict[lab]
@@ -1233,7 +1235,7 @@ class LettuceDetector:
             else:
                 dropped.add(lab)
         # a plant left without a head: its head is at its centre (its ball did not show)
-        held = {label_at(heads[k][0], heads[k][1]) for k in keep}
+        held = {head_labels[k] for k in keep}
         centres = []
         for lab in sorted(dropped - held):
             plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)

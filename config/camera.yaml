@@ -56,7 +56,7 @@ camera_node:
       plant_overlap_max: 0.2
       stage_ratio_min: 0.45   # a candidate this much smaller than a ball on its plant is a leaf; 0 = off
       plant_centre_offset_max: 0.25   # a ball this far off the centre of its plant (alone on soil) is a leaf; 1 = off
-      rosette_max_cover: 0.3   # above: a heading crop (ball-less plants of heading size only)
+      rosette_max_cover: 0.3
       min_confidence: 0.3
       head_height_m: 0.0   # m above the ground (growth stage); see the README's Limits
       normalise_illumination: true

@@ -31,17 +31,12 @@ def _score(condition: str, seed: int, params: DetectorParams) -> tuple[int, int]
     return sc["matched"], len(sc["false_pos"])
 
 
-@pytest.mark.parametrize("condition, seed, more", [("pale_centre", 12, 2),
-                                                   ("closed_canopy", 6, 3),
-                                                   ("closed_canopy", 8, 3)])
-def test_blanched_hearts_are_found_when_the_route_is_on(condition: str, seed: int,
-                                                        more: int) -> None:
-    """With ``blanched_ratio_min`` 0.08 at least ``more`` more heads of the frame are found
-    than with the route off (the default), with no more false positives (where plants stand
-    apart on soil, whatever the frame's cover, the ball-less plant fallback finds many of
-    these heads at their plant's centre anyway: pale_centre seed 4 now gains one head)."""
+@pytest.mark.parametrize("condition, seed", [("pale_centre", 4), ("closed_canopy", 6)])
+def test_blanched_hearts_are_found_when_the_route_is_on(condition: str, seed: int) -> None:
+    """With ``blanched_ratio_min`` 0.08 at least 3 more heads of the frame are found than with
+    the route off (the default), with no more false positives."""
     _, params = load_camera_config()
     off = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.0))
     on = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.08))
-    assert on[0] >= off[0] + more, (off, on)
+    assert on[0] >= off[0] + 3, (off, on)
     assert on[1] <= off[1], (off, on)

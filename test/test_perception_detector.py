@@ -333,46 +333,6 @@ def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
     assert r == pytest.approx(30 * 0.5 * (0.33 + 0.7), rel=0.05)
 
 
-def _heading_frame(seed: int, canopy: bool) -> np.ndarray:
-    """Soil with a ball-less plant of heading size (r = 80 px, 0.25 m, at (470, 330)), a
-    smaller one (r = 56 px, 0.18 m, at (560, 110)) and a small round leaf cluster (r = 38 px,
-    0.12 m, at (380, 120)); ``canopy``: the left 40 % of the frame is a leaf canopy holding a
-    ball (r = 50 px at (130, 240)), so that the frame is half leaves."""
-    rng = np.random.default_rng(seed)
-    img = np.empty((480, 640, 3), np.float32)
-    img[:] = (70, 100, 125)
-    img += 2.0 * cv2.GaussianBlur(rng.normal(0, 8, (480, 640)).astype(np.float32),
-                                  (0, 0), 1.5)[..., None]
-    yy, xx = np.mgrid[:480, :640]
-    leaf = ((np.hypot(xx - 380, yy - 120) <= 38) | (np.hypot(xx - 470, yy - 330) <= 80)
-            | (np.hypot(xx - 560, yy - 110) <= 56))
-    if canopy:
-        leaf |= xx < 260
-    img[leaf] = (40, 120, 50)
-    img[leaf] += rng.normal(0, 12, (int(np.count_nonzero(leaf)), 3))
-    if canopy:
-        img[np.hypot(xx - 130, yy - 240) <= 50] = (150, 225, 185)
-    img += rng.normal(0, 2, img.shape)
-    return np.clip(img, 0, 255).astype(np.uint8)
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_ball_less_plants_in_a_heading_frame_are_of_heading_size(seed: int) -> None:
-    """In a frame mostly of leaves (cover above rosette_max_cover: a heading crop) a plant
-    standing alone on soil without a visible ball is still a head when it is of a heading
-    plant's size, while a small round leaf cluster (a weed, or a young plant of another
-    planting, under head_diameter_min_m) is not, nor a plant above that but smaller than the
-    smallest plant the frame's ball grows on (ball radius / ball_fraction_max, ~65 px); on a
-    frame of mostly soil all three are young heads."""
-    res = LettuceDetector().detect(_heading_frame(seed, canopy=True))
-    assert res.canopy_cover > DetectorParams().rosette_max_cover
-    assert sorted((round(h.u), round(h.v)) for h in res.heads) == [(130, 240), (470, 330)]
-    assert res.counts.get("rosette_stage") == 2
-    res = LettuceDetector().detect(_heading_frame(seed, canopy=False))
-    assert sorted((round(h.u), round(h.v)) for h in res.heads) == [(380, 120), (470, 330),
-                                                                   (560, 110)]
-
-
 def test_weeds_only_frame_has_no_heads() -> None:
     """A frame with weeds, stones and straw but no lettuce reports nothing."""
     fld = Field(lettuce=np.array([[0.0, 5.0]]),

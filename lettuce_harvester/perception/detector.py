@@ -40,13 +40,11 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    radius from the centre of a plant standing alone (a round, solid vegetation blob of a
    plant's size inside the image, at any canopy cover): a head sits at the centre of its
    rosette, and a plant left without a head by this gets one at its centroid;
-5. ball-less plant fallback: a round vegetation blob from ``young_head_diameter_min_m`` up
-   without an accepted ball (a young head, or one whose ball is hidden), outlined by soil,
-   gives a head at its centre, with a lower confidence; below heading size it must be as
-   round and solid as a ball (weeds' lobes are not); one cut by the image border is
-   measured by the circle of its visible arc, like a cut ball; in a frame mostly of leaves
-   (cover above ``rosette_max_cover``: a heading crop) the blob must be of a heading
-   plant's size (``head_diameter_min_m``, and the smallest plant the frame's balls grow on);
+5. open-soil fallback: a round vegetation blob from ``young_head_diameter_min_m`` up without
+   an accepted ball (a young head whose ball is hidden), outlined by soil, in a frame that is
+   mostly soil, gives a head at its centre, with a lower confidence; below heading size it
+   must be as round and solid as a ball (weeds' lobes are not); one cut by the image border
+   is measured by the circle of its visible arc, like a cut ball;
 6. centre by image moments, the ray through it intersected with the plane of the heads,
    ``z = head_height_m`` above the ground (set by the growth stage), giving the ground point
    below the head: a head seen near the image edge is displaced outwards by parallax
@@ -317,12 +315,10 @@ class DetectorParams:
                                              "rosette fallback reports, m: plants before "
                                              "heading are smaller than heading ones",
                                              0.01, 1.0)
-    rosette_max_cover: float = param(0.3, "a frame whose vegetation cover exceeds this is "
-                                     "of a heading crop: a ball-less round blob there is a "
-                                     "head only if it is of a heading plant's size (at least "
-                                     "head_diameter_min_m, and the smallest plant the "
-                                     "frame's median ball grows on); the one-ball-per-plant-"
-                                     "blob rule runs at most at this cover", 0.0, 1.0)
+    rosette_max_cover: float = param(0.3, "the rosette fallback runs only on open soil: in "
+                                     "frames whose vegetation cover exceeds this the crop is "
+                                     "heading (heads show balls) and a ball-less round blob is "
+                                     "a cluster of leaves", 0.0, 1.0)
     min_confidence: float = param(0.3, "heads below this confidence are dropped", 0.0, 1.0)
     head_height_m: float = param(0.0, "height above the ground of the heads as the camera sees "
                                  "them (the ball's outline), m, set by the growth stage "
@@ -670,16 +666,16 @@ class LettuceDetector:
             keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
         counts["balls"] = len(heads)
         if p.rosette_fallback:
-            ball_radii = [r for _, _, r, _ in heads]
             for centre in centres:  # plants whose only candidates were off their centre
                 if centre[3] >= p.min_confidence:
                     heads.append(centre)
                     cut.append((False, 1.0))
                     counts["plant_centre"] = counts.get("plant_centre", 0) + 1
-            for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd, counts,
-                                                                    cover, ball_radii):
-                heads.append((u, v, r, conf))
-                cut.append((at_border, visible))
+            if cover <= p.rosette_max_cover:
+                for u, v, r, conf, at_border, visible in self._rosettes(veg, heads, gsd,
+                                                                        counts):
+                    heads.append((u, v, r, conf))
+                    cut.append((at_border, visible))
         t = lap("measure", t)
 
         out = self._project(heads, sx, sy, cut)
@@ -1246,8 +1242,7 @@ class LettuceDetector:
         return keep, centres
 
     def _rosettes(self, veg: np.ndarray, balls: list[tuple[float, float, float, float]],
-                  gsd: float, counts: dict[str, int], cover: float = 0.0,
-                  ball_radii: list[float] | None = None
+                  gsd: float, counts: dict[str, int]
                   ) -> list[tuple[float, float, float, float, bool, float]]:
         """Head-sized round vegetation blobs holding no ball: centre of their largest
         inscribed disc region (distance-transform peaks, split by watershed), or of the circle
@@ -1256,16 +1251,6 @@ class LettuceDetector:
         p = self.params
         r_min = 0.5 * p.young_head_diameter_min_m / gsd
         r_max = 0.5 * p.head_diameter_max_m / gsd
-        # a frame mostly of leaves is of a heading crop, one planting and growth stage: a
-        # ball-less plant there is of a heading plant's size (head_diameter_min_m) and at
-        # least as large as the smallest plant the frame's median ball grows on (its radius
-        # / ball_fraction_max); on mostly soil young plants of any size are looked for
-        stage_r_min = 0.0
-        if cover > p.rosette_max_cover:
-            stage_r_min = 0.5 * p.head_diameter_min_m / gsd
-            if ball_radii:
-                stage_r_min = max(stage_r_min,
-                                  float(np.median(ball_radii)) / p.ball_fraction_max)
         opened = cv2.morphologyEx(veg, cv2.MORPH_OPEN, disk(max(1, int(0.2 * r_min))))
         out: list[tuple[float, float, float, float, bool, float]] = []
         h, w = veg.shape
@@ -1287,9 +1272,6 @@ class LettuceDetector:
                     continue
                 r = math.sqrt(blob.area / math.pi)
                 if not 0.8 * r_min <= r <= 1.2 * r_max:
-                    continue
-                if r < stage_r_min:
-                    counts["rosette_stage"] = counts.get("rosette_stage", 0) + 1
                     continue
                 if blob.solidity < 0.7:
                     continue

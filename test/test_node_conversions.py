@@ -41,6 +41,9 @@ MSG_FIELDS = {
     "sensor_msgs/msg/CameraInfo": ["header", "height", "width", "distortion_model", "d", "k",
                                    "r", "p", "binning_x", "binning_y", "roi"],
     "geometry_msgs/msg/PoseArray": ["header", "poses"],
+    "sensor_msgs/msg/PointCloud2": ["header", "height", "width", "fields", "is_bigendian",
+                                    "point_step", "row_step", "data", "is_dense"],
+    "sensor_msgs/msg/PointField": ["name", "offset", "datatype", "count"],
     "nav_msgs/msg/Odometry": ["header", "child_frame_id", "pose", "twist"],
     "nav_msgs/msg/Path": ["header", "poses"],
     "std_msgs/msg/Int8": ["data"],
@@ -171,6 +174,34 @@ def test_detections_pose_array_round_trip() -> None:
     empty = cdr(cv.detections_to_pose_array(F, np.zeros((0, 2)), 1.0),
                 "geometry_msgs/msg/PoseArray")
     assert cv.pose_array_to_points(empty)[1].shape == (0, 2)
+
+
+def test_heads_point_cloud_round_trip_carries_the_border_flag() -> None:
+    """lettuce/heads: one point per head in the PoseArray's order with x, y in REP-103
+    base_link, radius, confidence, visible fraction, pixel centre and the at_border flag;
+    survives Jazzy CDR; pixel-only heads (NaN x, y) make a non-dense cloud; an empty frame an
+    empty cloud; another field layout is refused as ``layout``."""
+    from lettuce_harvester.perception.detector import Head
+
+    heads = [Head(320.0, 240.0, 0.1, 1.0, 0.05, 0.9, 31.5),
+             Head(4.0, 100.0, -0.2, 1.3, 0.06, 0.6, 30.0, True, 0.62)]
+    name = "sensor_msgs/msg/PointCloud2"
+    msg = cdr(cv.heads_to_point_cloud(F, heads, 2.5), name)
+    assert msg.header.frame_id == "base_link" and msg.width == 2 and msg.height == 1
+    assert msg.is_dense and msg.row_step == 2 * msg.point_step
+    rows = cv.point_cloud_to_heads(msg)
+    assert rows["at_border"].tolist() == [0, 1]
+    assert np.allclose(rows["visible_fraction"], [1.0, 0.62])
+    assert np.allclose(np.column_stack((rows["x"], rows["y"])),
+                       cv.vehicle_to_rep103(np.array([[0.1, 1.0], [-0.2, 1.3]])))
+    assert np.allclose(rows["radius"], [0.05, 0.06]) and np.allclose(rows["u"], [320.0, 4.0])
+    pixel_only = Head(10.0, 20.0, math.nan, math.nan, math.nan, 0.7, 12.0)
+    assert not cdr(cv.heads_to_point_cloud(F, [pixel_only], 1.0), name).is_dense
+    assert cv.point_cloud_to_heads(cdr(cv.heads_to_point_cloud(F, [], 1.0), name)).shape == (0,)
+    msg.point_step = 32
+    with pytest.raises(cv.ConversionError) as err:
+        cv.point_cloud_to_heads(msg)
+    assert err.value.reason == "layout"
 
 
 def test_image_stamp_is_copied_exactly() -> None:

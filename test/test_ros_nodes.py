@@ -34,7 +34,7 @@ if rclpy is not None:  # ROS imports after the skip above (present wherever rclp
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from ros_helpers import params, spin_until
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import Image, PointCloud2
     from std_msgs.msg import Bool, Empty, Int8
 
     from lettuce_harvester.nodes.camera_node import CameraNode
@@ -267,6 +267,7 @@ class TestSingleNodes:
         node = CameraNode(context=ctx)
         probe = Probe(ctx, "camera_probe")
         dets = probe.listen(PoseArray, "lettuce/detections", SENSOR_QOS)
+        clouds = probe.listen(PointCloud2, "lettuce/heads", SENSOR_QOS)
         img_pub = probe.node.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
         executor = SingleThreadedExecutor(context=ctx)
         for n in (node, probe.node):
@@ -288,6 +289,17 @@ class TestSingleNodes:
             truth = frame.truth.heads_vehicle[frame.truth.in_window]
             for p in truth:
                 assert np.min(np.hypot(*(pts - p).T)) < 0.010
+            # lettuce/heads: the same heads, stamp and order, with their flags
+            assert spin_until(executor, lambda: len(clouds) >= 1, 5.0)
+            cloud = clouds[0]
+            assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) == (1_700_000_000,
+                                                                            123_456_789)
+            rows = cv.point_cloud_to_heads(cloud)
+            assert len(rows) == len(msg.poses)
+            assert np.allclose(cv.rep103_to_vehicle(np.column_stack((rows["x"], rows["y"]))),
+                               pts, atol=1e-6)
+            assert set(rows["at_border"].tolist()) <= {0, 1}
+            assert np.all((rows["confidence"] > 0) & (rows["confidence"] <= 1))
             bad = cv.array_to_image(F, frame.image, "bgr8", stamp)
             bad.encoding = "16UC1"
             img_pub.publish(bad)

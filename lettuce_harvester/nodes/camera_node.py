@@ -14,8 +14,12 @@ Interface (frames and units: ``nodes.conversions``; full table: docs/ros_interfa
   base_link, REP-103, stamp = the image's stamp copied exactly, sensor-data QoS), one message
   per accepted frame, empty when no head is seen. A frame the detector refuses (black,
   saturated, wrong size...) publishes nothing: "could not see" is not "nothing there", and
-  the controller's stale-detections timeout decides. ``lettuce/debug_image`` (bgr8 with the
-  heads marked) only while someone subscribes; ``diagnostics``.
+  the controller's stale-detections timeout decides. ``lettuce/heads``
+  (sensor_msgs/PointCloud2, same frame, stamp and order): per head x, y (REP-103, m), z,
+  radius (m), confidence, visible_fraction, u, v (px) and ``at_border`` (uint8: the ball is
+  cut by the image border), see ``conversions.heads_to_point_cloud``.
+  ``lettuce/debug_image`` (bgr8 with the heads marked) only while someone subscribes;
+  ``diagnostics``.
 * TF (static, ``/tf_static``, with ``node.publish_tf``): ``base_link -> camera_link`` from the
   ``mounting.*`` parameters and ``camera_link -> camera_optical_frame`` (REP-103 optical
   frame: x right, y down, z along the axis: the frame images are in).
@@ -34,7 +38,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from ..params import ParamError
 from . import conversions as cv
@@ -64,6 +68,7 @@ class CameraNode(Node):
         self.core = CameraCore(config)
         self._throttle_s = config.node.log_throttle_s
         self.det_pub = self.create_publisher(PoseArray, "lettuce/detections", SENSOR_QOS)
+        self.heads_pub = self.create_publisher(PointCloud2, "lettuce/heads", SENSOR_QOS)
         self.debug_pub = self.create_publisher(Image, "lettuce/debug_image", SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
         self._image_sub: Any = None
@@ -160,6 +165,8 @@ class CameraNode(Node):
             return
         self.det_pub.publish(cv.detections_to_pose_array(
             self.factory, frame.points, msg.header.stamp, self.core.config.node.frame_id))
+        self.heads_pub.publish(cv.heads_to_point_cloud(
+            self.factory, frame.heads, msg.header.stamp, self.core.config.node.frame_id))
         if (self.core.config.node.publish_debug_image
                 and self.debug_pub.get_subscription_count() > 0):
             overlay = debug_overlay(cv.to_bgr(image, encoding), frame.heads)

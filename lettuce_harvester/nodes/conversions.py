@@ -498,6 +498,63 @@ def detections_to_pose_array(factory: MessageFactory, points_vehicle: np.ndarray
                        poses=poses)
 
 
+HEAD_FIELDS: tuple[tuple[str, int], ...] = (
+    ("x", 7), ("y", 7), ("z", 7), ("radius", 7), ("confidence", 7), ("visible_fraction", 7),
+    ("u", 7), ("v", 7), ("at_border", 2))
+"""``lettuce/heads`` PointCloud2 fields (name, sensor_msgs/PointField datatype: 7 FLOAT32,
+2 UINT8), in this order, little-endian, packed (point_step 33 bytes)."""
+
+_HEAD_DTYPE = np.dtype([(n, "<f4" if t == 7 else "u1") for n, t in HEAD_FIELDS])
+
+
+def heads_to_point_cloud(factory: MessageFactory, heads: Iterable[Any], t: Stamp,
+                         frame_id: str = BASE_FRAME) -> Any:
+    """Detected heads (``perception.detector.Head``) -> sensor_msgs/PointCloud2
+    (``lettuce/heads``): one point per head, in the order of ``lettuce/detections``. x, y:
+    the head centre on the ground in REP-103 base_link (m; z = 0); radius: head-ball radius
+    (m); confidence 0-1; visible_fraction: share of the ball inside the image; u, v: pixel
+    centre in the input image; at_border: 1 when the ball is cut by the image border (its
+    centre and size from the circle through its visible arc). x, y, radius are NaN without a
+    calibration (pixel-only mode). An unorganised cloud (height 1), dense only when every x
+    is finite.
+    """
+    rows = list(heads)
+    arr = np.zeros(len(rows), dtype=_HEAD_DTYPE)
+    if rows:
+        ros = vehicle_to_rep103(np.array([[h.x, h.y] for h in rows], dtype=float))
+        arr["x"], arr["y"] = ros[:, 0], ros[:, 1]
+        arr["radius"] = [h.radius for h in rows]
+        arr["confidence"] = [h.confidence for h in rows]
+        arr["visible_fraction"] = [h.visible_fraction for h in rows]
+        arr["u"] = [h.u for h in rows]
+        arr["v"] = [h.v for h in rows]
+        arr["at_border"] = [1 if h.at_border else 0 for h in rows]
+    fields = [factory.new("sensor_msgs/msg/PointField", name=n,
+                          offset=int(_HEAD_DTYPE.fields[n][1]), datatype=int(dt), count=1)
+              for n, dt in HEAD_FIELDS]
+    return factory.new("sensor_msgs/msg/PointCloud2", header=header(factory, t, frame_id),
+                       height=1, width=len(rows), fields=fields, is_bigendian=False,
+                       point_step=int(_HEAD_DTYPE.itemsize),
+                       row_step=int(_HEAD_DTYPE.itemsize * len(rows)),
+                       data=factory.byte_sequence(np.frombuffer(arr.tobytes(), np.uint8)),
+                       is_dense=bool(np.all(np.isfinite(arr["x"]))))
+
+
+@_received("heads")
+def point_cloud_to_heads(msg: Any) -> np.ndarray:
+    """sensor_msgs/PointCloud2 as ``heads_to_point_cloud`` writes it -> a numpy structured
+    array with the ``HEAD_FIELDS`` (REP-103 base_link). Other field layouts: ConversionError
+    ``layout``."""
+    got = [(f.name, int(f.offset), int(f.datatype)) for f in msg.fields]
+    want = [(n, int(_HEAD_DTYPE.fields[n][1]), t) for n, t in HEAD_FIELDS]
+    if (got != want or int(msg.point_step) != _HEAD_DTYPE.itemsize or msg.is_bigendian
+            or int(msg.height) * int(msg.width) * _HEAD_DTYPE.itemsize != len(msg.data)):
+        raise ConversionError("layout", f"not a lettuce/heads cloud: fields {got}, point_step "
+                              f"{msg.point_step}, {msg.height} x {msg.width}, "
+                              f"{len(msg.data)} bytes")
+    return np.frombuffer(_buffer(msg.data).tobytes(), dtype=_HEAD_DTYPE).copy()
+
+
 @_received("detections")
 def pose_array_to_points(msg: Any, expected_frame: str | None = BASE_FRAME
                          ) -> tuple[float, np.ndarray]:

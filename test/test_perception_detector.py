@@ -22,6 +22,7 @@ from lettuce_harvester.perception.detector import (
     LettuceDetector,
     load_camera_config,
     one_head_per_plant,
+    one_stage_per_plant,
 )
 from lettuce_harvester.perception.segmentation import excess_green, to_uint8, vegetation_mask
 from lettuce_harvester.sim.camera_render import RenderConditions, RenderedFrame, SceneRenderer
@@ -134,12 +135,14 @@ def test_one_head_per_plant_by_growth_stage() -> None:
     allows; one of a head's size at that distance, or a small one beyond the plant, is a
     head; stage_ratio_min 0 is the rule off."""
     big, patch = (100.0, 100.0, 30.0), (100.0, 170.0, 12.0)  # 70 px, 12 < 0.45 x 30
-    assert one_head_per_plant([big, patch], 0.7, 0.2, 0.33, 0.45) == [0]
-    assert one_head_per_plant([big, patch], 0.7, 0.2, 0.33, 0.0) == [0, 1]
+    assert one_head_per_plant([big, patch], 0.7, 0.2) == [0, 1]  # beyond two plants' overlap
+    assert one_stage_per_plant([big, patch], 0.33, 0.45) == [0]
+    assert one_stage_per_plant([big, patch], 0.33, 0.0) == [0, 1]
     neighbour = (100.0, 170.0, 20.0)  # 20 >= 0.45 x 30: a head of the same stage
-    assert one_head_per_plant([big, neighbour], 0.7, 0.2, 0.33, 0.45) == [0, 1]
+    assert one_stage_per_plant([big, neighbour], 0.33, 0.45) == [0, 1]
     beyond = (100.0, 195.0, 12.0)  # 95 px: outside the big ball's largest plant
-    assert one_head_per_plant([big, beyond], 0.7, 0.2, 0.33, 0.45) == [0, 1]
+    assert one_stage_per_plant([big, beyond], 0.33, 0.45) == [0, 1]
+    assert one_stage_per_plant([patch, big], 0.33, 0.45) == [1]  # whatever the order
 
 
 def test_small_pale_blobs_and_thin_lines_are_not_heads() -> None:

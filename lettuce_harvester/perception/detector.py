@@ -167,9 +167,9 @@ BLANCHED_WINDOW = 8.0
 taken for ``LettuceDetector._blanched``: about one plant."""
 
 PLANT_SOLIDITY_MIN = 0.7
-"""Smallest area / convex-hull area of an isolated plant's blob judged by its centre (the
-rosette fallback's bound): lobed frame leaves leave bays; two plants grown together are told
-by their elongation."""
+"""Smallest area / convex-hull area of a plant's vegetation blob, for the rosette fallback and
+the plant-centre rule: lobed frame leaves leave bays; two plants grown together are told by
+their elongation."""
 
 TILTED_GSD_RATIO = 1.1
 """A camera whose coarsest ground sampling in the frame is this many times the centre's is
@@ -199,25 +199,61 @@ def _u8(mask: np.ndarray) -> np.ndarray:
     return mask.view(np.uint8) * np.uint8(255)
 
 
+def moment_elongation(m: Mapping[str, float]) -> float:
+    """Major / minor axis ratio of a region from its image moments (``cv2.moments``); inf for
+    a region without width."""
+    common = math.sqrt(max(0.0, (m["mu20"] - m["mu02"]) ** 2 + 4.0 * m["mu11"] ** 2))
+    lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
+    lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
+    return math.sqrt(lam1 / lam2) if lam2 > 1e-9 else float("inf")
+
+
+def _label_at(labels: np.ndarray, u: float, v: float) -> int:
+    """The connected-component label at work-scale pixel (u, v), clamped into the image."""
+    h, w = labels.shape
+    return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+
+
+def _component(labels: np.ndarray, stats: np.ndarray, lab: int) -> tuple[np.ndarray, float]:
+    """Component ``lab`` of a ``cv2.connectedComponentsWithStats`` labelling: its uint8 mask
+    cropped to its bounding box, and its solidity (area / convex-hull area, at most 1; 0 for
+    a degenerate hull)."""
+    x, y, bw, bh, area = (int(a) for a in stats[lab])
+    blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
+    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
+    return blob, (min(1.0, area / hull) if hull > 0 else 0.0)
+
+
 def one_head_per_plant(balls: list[tuple[float, float, float]], ball_fraction_max: float,
-                       overlap_max: float, ball_fraction_min: float = 1.0,
-                       stage_ratio_min: float = 0.0) -> list[int]:
+                       overlap_max: float) -> list[int]:
     """Indices (ascending) of the ball candidates (u, v, radius; px) that are heads of their own
     plant. Two real heads' plants, each of radius >= ball radius / ``ball_fraction_max``,
     overlap by at most ``overlap_max`` of the sum of their radii, so two centres nearer than
     (1 - overlap_max) (r_i + r_j) / ball_fraction_max are on one plant, whose ball is the
-    larger: the smaller pale patch is a wrapper leaf (or a piece of the same ball). Heads of
-    one planting are of one growth stage: a candidate smaller than ``stage_ratio_min`` times
-    a kept ball, within that ball's largest plant (its radius / ``ball_fraction_min``), is a
-    wrapper leaf of it too (0 = off)."""
+    larger: the smaller pale patch is a wrapper leaf (or a piece of the same ball)."""
     factor = (1.0 - overlap_max) / ball_fraction_max
     kept: list[int] = []
     for k in sorted(range(len(balls)), key=lambda i: -balls[i][2]):
         u, v, r = balls[k]
-        if all((d := math.hypot(u - balls[j][0], v - balls[j][1])) >= factor * (r + balls[j][2])
-               and not (r < stage_ratio_min * balls[j][2]
-                        and d < balls[j][2] / ball_fraction_min)
+        if all(math.hypot(u - balls[j][0], v - balls[j][1]) >= factor * (r + balls[j][2])
                for j in kept):
+            kept.append(k)
+    return sorted(kept)
+
+
+def one_stage_per_plant(balls: list[tuple[float, float, float]], ball_fraction_min: float,
+                        stage_ratio_min: float) -> list[int]:
+    """Indices (ascending) of the ball candidates (u, v, radius; px) kept because heads of one
+    planting are of one growth stage: largest first, a candidate smaller than
+    ``stage_ratio_min`` times a kept ball and within that ball's largest plant (its radius /
+    ``ball_fraction_min``) is a wrapper leaf of it (0 = keep all)."""
+    kept: list[int] = []
+    for k in sorted(range(len(balls)), key=lambda i: -balls[i][2]):
+        u, v, r = balls[k]
+        if not any(r < stage_ratio_min * balls[j][2]
+                   and math.hypot(u - balls[j][0], v - balls[j][1])
+                   < balls[j][2] / ball_fraction_min for j in kept):
             kept.append(k)
     return sorted(kept)
 
@@ -659,9 +695,9 @@ class LettuceDetector:
             keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
                                          p.ball_fraction_max, p.plant_overlap_max))
         if p.stage_ratio_min > 0.0:
-            keep_only(one_head_per_plant([(u, v, r) for u, v, r, _ in heads],
-                                         p.ball_fraction_max, 1.0, p.ball_fraction_min,
-                                         p.stage_ratio_min), "rejected_stage")
+            keep_only(one_stage_per_plant([(u, v, r) for u, v, r, _ in heads],
+                                          p.ball_fraction_min, p.stage_ratio_min),
+                      "rejected_stage")
         if cover <= p.rosette_max_cover and len(heads) > 1:  # open soil: plants apart
             keep_only(self._one_ball_per_plant_blob(veg, heads, gsd))
         counts["balls"] = len(heads)
@@ -909,10 +945,7 @@ class LettuceDetector:
             return None
         area = pixels = m["m00"]
         cu, cv_ = m["m10"] / area, m["m01"] / area
-        common = math.sqrt(max(0.0, (m["mu20"] - m["mu02"]) ** 2 + 4.0 * m["mu11"] ** 2))
-        lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
-        lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
-        elongation = math.sqrt(lam1 / lam2) if lam2 > 1e-9 else float("inf")
+        elongation = moment_elongation(m)
         if outline is None:
             contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             cnt = max(contours, key=cv2.contourArea)
@@ -1136,23 +1169,17 @@ class LettuceDetector:
         of the heads kept; work-scale px."""
         p = self.params
         _, labels, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
-        h, w = veg.shape
         groups: dict[int, list[int]] = {}
         for k, (u, v, _, _) in enumerate(heads):
-            lab = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
-            groups.setdefault(lab, []).append(k)
+            groups.setdefault(_label_at(labels, u, v), []).append(k)
         plant_r_max = 0.5 * p.head_diameter_max_m / gsd
         plant_area_max = math.pi * plant_r_max ** 2 * 1.2
         drop: set[int] = set()
         for lab, members in groups.items():
             if lab == 0 or len(members) < 2 or stats[lab, cv2.CC_STAT_AREA] > plant_area_max:
                 continue
-            x, y = stats[lab, cv2.CC_STAT_LEFT], stats[lab, cv2.CC_STAT_TOP]
-            bw, bh = stats[lab, cv2.CC_STAT_WIDTH], stats[lab, cv2.CC_STAT_HEIGHT]
-            blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
-            contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
-            if hull <= 0 or stats[lab, cv2.CC_STAT_AREA] / hull < p.min_solidity:
+            _, solidity = _component(labels, stats, lab)
+            if solidity <= 0.0 or solidity < p.min_solidity:
                 continue  # a waist: two plants touching
             # largest first, each kept ball claims its largest plant (radius / fraction_min):
             # a candidate inside a kept ball's plant is a wrapper leaf, one outside every
@@ -1188,11 +1215,7 @@ class LettuceDetector:
         h, w = veg.shape
         margin = p.border_margin_px
         solidity: dict[int, float] = {}
-
-        def label_at(u: float, v: float) -> int:
-            return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
-
-        head_labels = [label_at(u, v) for u, v, _, _ in heads]
+        head_labels = [_label_at(labels, u, v) for u, v, _, _ in heads]
         judged = sorted(set(head_labels) - {0})
         # metres per work px at each plant's centroid (one call for all)
         gsd_at = dict(zip(judged, (float(g) for g in self._local_gsd(
@@ -1205,16 +1228,9 @@ class LettuceDetector:
                 return False
             if area > 1.2 * math.pi * (0.5 * p.head_diameter_max_m / gsd_at[lab]) ** 2:
                 return False
-            blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
-            contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
-            m = cv2.moments(blob, binaryImage=True)
-            common = math.hypot(m["mu20"] - m["mu02"], 2.0 * m["mu11"])
-            lam2 = 0.5 * (m["mu20"] + m["mu02"] - common)
-            lam1 = 0.5 * (m["mu20"] + m["mu02"] + common)
-            solidity[lab] = min(1.0, area / hull) if hull > 0 else 0.0
-            return (solidity[lab] >= PLANT_SOLIDITY_MIN and lam2 > 0
-                    and math.sqrt(lam1 / lam2) <= p.max_elongation)
+            blob, solidity[lab] = _component(labels, stats, lab)
+            return (solidity[lab] >= PLANT_SOLIDITY_MIN and moment_elongation(
+                cv2.moments(blob, binaryImage=True)) <= p.max_elongation)
 
         verdict = {lab: one_plant(lab) for lab in judged}  # label -> is one plant
         keep: list[int] = []
@@ -1273,7 +1289,7 @@ class LettuceDetector:
                 r = math.sqrt(blob.area / math.pi)
                 if not 0.8 * r_min <= r <= 1.2 * r_max:
                     continue
-                if blob.solidity < 0.7:
+                if blob.solidity < PLANT_SOLIDITY_MIN:
                     continue
                 # below heading size weeds compete: a young head's overlapping leaves make it
                 # as round and solid as a ball, a weed's separate lobes do not

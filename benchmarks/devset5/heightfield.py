@@ -69,15 +69,19 @@ class Layers:
         self.b = self.a.copy()
 
     def insert(self, rows: slice, cols: slice, mask: np.ndarray, attrs: np.ndarray) -> None:
-        """Put a surface (``attrs`` (m, n, 8), valid where ``mask``) into the top-two layers
-        of the box: where it is highest it becomes A and A moves down to B."""
-        a, b = self.a[rows, cols], self.b[rows, cols]
-        h = attrs[..., T]
-        on_a = mask & (h > a[..., T])
-        on_b = mask & ~on_a & (h > b[..., T])
-        b[on_a] = a[on_a]
-        a[on_a] = attrs[on_a]
-        b[on_b] = attrs[on_b]
+        """Put a surface into the top-two layers of the box ``rows, cols``: ``attrs`` (k, 8)
+        are the values of the ``mask``-ed cells (row-major order); where the surface is
+        highest it becomes A and A moves down to B."""
+        ri, ci = np.nonzero(mask)
+        ri += rows.start
+        ci += cols.start
+        h = attrs[:, T]
+        on_a = h > self.a[ri, ci, T]
+        on_b = ~on_a & (h > self.b[ri, ci, T])
+        ra, ca = ri[on_a], ci[on_a]
+        self.b[ra, ca] = self.a[ra, ca]
+        self.a[ra, ca] = attrs[on_a]
+        self.b[ri[on_b], ci[on_b]] = attrs[on_b]
 
     def top(self, ground: np.ndarray) -> np.ndarray:
         """The highest surface of every cell (leaf or soil), m."""
@@ -93,13 +97,15 @@ def _normals(z: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
     return -gx * inv, -gy * inv
 
 
-def _pack(z: np.ndarray, f: np.ndarray, res: float, rgb: np.ndarray,
-          spec: np.ndarray) -> np.ndarray:
+def _pack(z: np.ndarray, f: np.ndarray, res: float, mask: np.ndarray, rgb: np.ndarray,
+          spec: np.ndarray | float) -> np.ndarray:
+    """Attributes (k, 8) of the ``mask``-ed cells of a patch with heights ``z`` and floors
+    ``f`` (full patch, m; the normals need the neighbours); ``rgb`` (k, 3), ``spec`` (k,)."""
     nx, ny = _normals(z, res)
-    out = np.empty(z.shape + (8,), np.float32)
-    out[..., T], out[..., F], out[..., NX], out[..., NY] = z, f, nx, ny
-    out[..., R:B + 1] = rgb
-    out[..., SPEC] = spec
+    out = np.empty((int(mask.sum()), 8), np.float32)
+    out[:, T], out[:, F], out[:, NX], out[:, NY] = z[mask], f[mask], nx[mask], ny[mask]
+    out[:, R:B + 1] = rgb
+    out[:, SPEC] = spec
     return out
 
 
@@ -115,6 +121,9 @@ def _smooth(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
 
 PALE_RIB = (0.45, 0.55, 0.30)
 """Midrib and vein colour the blade is mixed toward (linear RGB)."""
+
+SHELL_RIB = (0.7, 0.76, 0.55)
+"""Midrib and vein colour of the ball's wrapper leaves (linear RGB)."""
 
 
 def draw_leaf(layers: Layers, leaf: Leaf) -> None:
@@ -156,23 +165,24 @@ def draw_leaf(layers: Layers, leaf: Leaf) -> None:
     z = np.where(s < sp, rise, fall)
     z = z + leaf.cup * leaf.length * 0.25 * rel * rel
     z = z + leaf.pucker * layers.blister[rows, cols] * (1 - 0.5 * s) * np.clip(1.3 - rel, 0, 1)
-    z = z + leaf.frill * 0.012 * np.sin(2 * math.pi * leaf.frill_freq * 1.7 * s + ph) * rel ** 2
+    z = z + leaf.frill * 0.006 * np.sin(2 * math.pi * leaf.frill_freq * 1.7 * s + ph) * rel ** 2
     z = z.astype(np.float32)
-    # albedo: base to tip, margin tint, pale midrib and lateral veins
+    # albedo: base to tip, margin tint, pale midrib and lateral veins (masked cells only)
+    s, w, u, aw, rel = s[inside], w[inside], u[inside], aw[inside], rel[inside]
     col = _mix(leaf.base, leaf.tip, np.power(s, 0.8))
     if leaf.tint_strength > 0:
         tint = leaf.tint_strength * _smooth(0.35, 1.0, np.maximum(s, rel))
         col = col + (np.asarray(leaf.tint, np.float32) - col) * tint[..., None]
     rib = np.exp(-(w / (0.018 * leaf.width + 0.0008)) ** 2) * (1.0 - 0.6 * s)
     phase = (u - 0.9 * aw) / (0.09 * leaf.length + 0.004)
-    veins = (0.5 + 0.5 * np.cos(2 * math.pi * phase)) ** 14 * np.clip(1.2 - rel, 0, 1) \
+    veins = (0.5 + 0.5 * np.cos(2 * math.pi * phase)) ** 20 * np.clip(1.2 - rel, 0, 1) \
         * _smooth(0.05, 0.2, s)
     pale = np.clip(leaf.vein * (rib + 0.45 * veins), 0.0, 0.9)
     col = col + (np.asarray(PALE_RIB, np.float32) - col) * pale[..., None]
     blotch = 1.0 + 0.07 * np.sin(u * 90.0 + ph) * np.sin(w * 70.0 - ph)
     col = col * blotch[..., None]
-    spec = np.full(z.shape, leaf.gloss, np.float32) * (1.0 + rib)
-    layers.insert(rows, cols, inside, _pack(z, z - LEAF_THICKNESS, g.res, col, spec))
+    spec = leaf.gloss * (1.0 + rib)
+    layers.insert(rows, cols, inside, _pack(z, z - LEAF_THICKNESS, g.res, inside, col, spec))
 
 
 def _dome_local(g: Grid, d: Dome, pad: float = 1.0
@@ -203,15 +213,14 @@ def draw_dome(layers: Layers, d: Dome) -> None:
         return
     rows, cols, dx, dy, q2 = loc
     inside = q2 < 1.0
-    z = _dome_z(d, q2)
-    q = np.sqrt(q2)
+    z = _dome_z(d, q2) + 0.0003 * layers.blister[rows, cols]
+    q = np.sqrt(q2[inside])
     col = _mix(d.heart, d.rim, np.clip(q, 0, 1) ** 1.4)
-    ang = np.arctan2(dy, dx)
+    ang = np.arctan2(np.broadcast_to(dy, q2.shape)[inside], np.broadcast_to(dx, q2.shape)[inside])
     rad = (0.5 + 0.5 * np.cos(ang * 9.0 + 3.0 * q)) ** 20 * 0.12 * q
     col = col * (1.0 + rad[..., None])
-    spec = np.full(z.shape, d.gloss, np.float32)
     layers.insert(rows, cols, inside, _pack(z, np.full_like(z, EMPTY), layers.grid.res,
-                                            col, spec))
+                                            inside, col, d.gloss))
 
 
 def draw_shell(layers: Layers, sh: Shell) -> None:
@@ -231,20 +240,21 @@ def draw_shell(layers: Layers, sh: Shell) -> None:
     if not inside.any():
         return
     z = _dome_z(d, q2) + sh.lift + sh.lip * np.exp(-np.maximum(dist, 0.0) / 0.004)
-    z = z.astype(np.float32)
-    q = np.sqrt(q2)
+    z = (z + 0.0004 * layers.blister[rows, cols]).astype(np.float32)
+    q, p, qq, dist = np.sqrt(q2[inside]), p[inside], qq[inside], dist[inside]
     col = _mix(d.heart, d.rim, np.clip(q, 0, 1) ** 1.3)
     col = col + (np.asarray(d.rim, np.float32) - col) * sh.colour_shift
-    rib = np.exp(-(qq / 0.05) ** 2) * (p > edge)
-    ang = np.arctan2(qq, 1.05 - p)
-    veins = (0.5 + 0.5 * np.cos(ang * 14.0 + sh.phase)) ** 16
-    pale = np.clip(sh.vein * (0.8 * rib + 0.35 * veins), 0, 0.9)
-    col = col + (np.asarray(PALE_RIB, np.float32) * 1.2 - col) * pale[..., None]
+    along = (1.0 - p) * rr
+    across = np.abs(qq) * rr
+    rib = np.exp(-(across / (0.02 * rr + 0.0012)) ** 2)
+    veins = (0.5 + 0.5 * np.cos(2 * math.pi * (along - 0.9 * across) / (0.2 * rr)
+                                + sh.phase)) ** 12 * np.clip(1.2 - across / rr, 0, 1)
+    pale = np.clip(sh.vein * (0.4 * rib + 0.25 * veins), 0, 0.9)
+    col = col + (np.asarray(SHELL_RIB, np.float32) - col) * pale[..., None]
     margin = 1.0 + 0.18 * np.exp(-np.maximum(dist, 0.0) / 0.003)  # paler, translucent edge
     col = col * margin[..., None]
-    spec = np.full(z.shape, d.gloss, np.float32)
-    layers.insert(rows, cols, inside, _pack(z, z - LEAF_THICKNESS, layers.grid.res,
-                                            col, spec))
+    layers.insert(rows, cols, inside, _pack(z, z - LEAF_THICKNESS, layers.grid.res, inside,
+                                            col, d.gloss))
 
 
 def draw(layers: Layers, elements: list[Element]) -> None:

@@ -154,7 +154,7 @@ def _grid(camera: CameraModel, sun: np.ndarray, low: bool) -> Grid:
     pts = np.vstack((_footprint_points(camera, 0.0, 8), _footprint_points(camera, 0.35, 8)))
     xmin, ymin = pts.min(axis=0) - 0.12
     xmax, ymax = pts.max(axis=0) + 0.12
-    reach = min(0.9, 0.32 / math.tan(math.asin(float(sun[2])))) if low or sun[2] < 0.8 else 0.2
+    reach = min(0.65, 0.3 / math.tan(math.asin(float(sun[2])))) if low or sun[2] < 0.8 else 0.2
     h = np.hypot(sun[0], sun[1])
     if h > 1e-6:
         dx, dy = reach * sun[0] / h, reach * sun[1] / h
@@ -232,8 +232,9 @@ def make_scene(condition: str, seed: int) -> tuple[Scene, np.random.Generator]:
             cy = y + float(rng.normal(0, 0.6 * scatter))
             y += spacing
             pr = plant_r * float(rng.uniform(0.88, 1.12))
-            if rng.random() < 0.04 or not (grid.x0 - pr < cx < gx1 + pr
-                                           and grid.y0 - pr < cy < gy1 + pr):
+            gap = 0.0 if spec.canopy == "closed" else 0.04  # a missing plant
+            if rng.random() < gap or not (grid.x0 - pr < cx < gx1 + pr
+                                          and grid.y0 - pr < cy < gy1 + pr):
                 continue
             if rng.random() < spec.young:
                 plant, els = young_plant(rng, variety, cx, cy, float(rng.uniform(0.025, 0.06)))
@@ -242,7 +243,8 @@ def make_scene(condition: str, seed: int) -> tuple[Scene, np.random.Generator]:
                     heart = (variety.leaf_base if rng.random() < 0.2
                              else PALE_HEARTS[int(rng.integers(len(PALE_HEARTS)))])
                 br = float(np.clip(ball_mean * rng.uniform(0.85, 1.15), 0.075, 0.15))
-                plant, els = mature_plant(rng, variety, cx, cy, br, max(pr, 1.5 * br), heart)
+                plant, els = mature_plant(rng, variety, cx, cy, br, max(pr, 1.5 * br), heart,
+                                           dense=spec.canopy == "closed")
             scene.plants.append(plant)
             scene.elements.extend(els)
     for _ in range(int(rng.integers(spec.weeds[0], spec.weeds[1] + 1))):

@@ -106,5 +106,5 @@ def shade(albedo: np.ndarray, spec: np.ndarray, normals: np.ndarray, view: np.nd
     half = sun[None, :] + view
     half /= np.linalg.norm(half, axis=1, keepdims=True)
     ndh = np.clip(np.sum(normals * half, axis=1), 0.0, 1.0)
-    hl = spec * (ndh ** 40) * sun_vis * (ndl > 0) * 6.0
+    hl = spec * (ndh ** 24) * sun_vis * (ndl > 0) * 2.5
     return rad + hl[:, None] * light.sun_rgb[None, :] / np.pi

@@ -120,9 +120,11 @@ def _leaf(rng: np.random.Generator, v: Variety, ox: float, oy: float, angle: flo
 
 
 def mature_plant(rng: np.random.Generator, v: Variety, cx: float, cy: float, ball_r: float,
-                 plant_r: float, heart: RGB | None = None) -> tuple[Plant, list[Element]]:
+                 plant_r: float, heart: RGB | None = None, dense: bool = False
+                 ) -> tuple[Plant, list[Element]]:
     """A mature plant of variety ``v`` centred at (cx, cy) m with a ball of radius ``ball_r``
-    and leaves out to ``plant_r`` (m); ``heart`` overrides the ball's top colour."""
+    and leaves out to ``plant_r`` (m); ``heart`` overrides the ball's top colour; ``dense``
+    adds a ring of long low leaves (closed canopies fill the gaps between plants)."""
     els: list[Element] = []
     base, tip = _jit(rng, v.leaf_base), _jit(rng, v.leaf_tip)
     heart_c = _jit(rng, heart if heart is not None else v.heart, 0.05)
@@ -135,11 +137,14 @@ def mature_plant(rng: np.random.Generator, v: Variety, cx: float, cy: float, bal
     rings = [(int(rng.integers(7, 10)), (0.85, 1.0), 0.38, 0.0),
              (int(rng.integers(6, 9)), (0.68, 0.84), 0.5, 0.02),
              (int(rng.integers(5, 7)), (0.0, 0.0), 0.62, 0.0)]
+    if dense:
+        rings.insert(0, (int(rng.integers(7, 10)), (1.0, 1.2), 0.3, -0.01))
     for k, (n, lr, zp, dz) in enumerate(rings):
         off = rot + k * 0.9
         for i in range(n):
             ang = off + 2 * math.pi * i / n + float(rng.normal(0, 0.18))
-            if k == 2:
+            collar = lr == (0.0, 0.0)
+            if collar:
                 if v.tight < 0.3:
                     continue
                 length = ball_r * float(rng.uniform(1.25, 1.6))
@@ -147,16 +152,16 @@ def mature_plant(rng: np.random.Generator, v: Variety, cx: float, cy: float, bal
             else:
                 length = plant_r * _u(rng, lr)
                 speak = min(0.65, 0.9 * ball_r / length)
-                ztip = _u(rng, v.tip_height) + dz
+                ztip = max(0.008, _u(rng, v.tip_height) + dz)
             zpeak = max(ztip + 0.01, h_top * zp * float(rng.uniform(0.85, 1.1)))
             els.append(_leaf(rng, v, cx, cy, ang, length, 0.01, zpeak, speak, ztip,
-                             base, tip, width_scale=1.0 if k < 2 else 1.15))
+                             base, tip, width_scale=1.15 if collar else 1.0))
     if v.tight >= 0.3:
         aspect = _u(rng, v.ball_aspect)
-        a, b = ball_r * math.sqrt(aspect), ball_r / math.sqrt(aspect)
+        a, b = min(ball_r * math.sqrt(aspect), 0.16), ball_r / math.sqrt(aspect)
         dome = Dome(bx, by, rot, a, b, h_top, h_top * 0.4,
                     float(rng.uniform(0.35, 0.5)) if v.tight > 0.8 else 0.6,
-                    heart_c, rim_c, v.gloss * 1.3)
+                    heart_c, rim_c, v.gloss * 0.6)
         els.append(dome)
         n = int(rng.integers(v.shells[0], v.shells[1] + 1))
         elongated = aspect > 1.4

@@ -100,8 +100,8 @@ def march_sun(pts: np.ndarray, normals: np.ndarray, sun: np.ndarray, g: Grid,
     toward the unit ``sun`` direction (3,), marching the height field until above ``z_hi``."""
     n = len(pts)
     vis = np.ones(n, np.float32)
-    o = pts + 0.0015 * normals
-    facing = (normals @ sun) > 0.0
+    o = pts + 0.0015 * normals + 0.0015 * sun
+    facing = (normals @ sun) > -0.3  # leaves wrap light a little past the terminator
     vis[~facing] = 0.0
     active = np.nonzero(facing)[0]
     t = np.float32(0.002)

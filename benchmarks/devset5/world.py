@@ -67,7 +67,7 @@ def render(condition: str, seed: int) -> tuple[np.ndarray, list[TruthHead], Came
     scene, rng = make_scene(condition, seed)
     g, cam = scene.grid, scene.camera
     mm = 0.001 / g.res
-    layers = Layers(g, fbm(rng, (g.ny, g.nx), 7 * mm, octaves=2, gain=0.6))
+    layers = Layers(g, fbm(rng, (g.ny, g.nx), 11 * mm, octaves=3, gain=0.45))
     draw(layers, scene.elements)
     soil = make_soil(rng, g, scene.wetness)
     h4 = np.ascontiguousarray(np.stack((layers.a[..., T], layers.a[..., F],

@@ -13,7 +13,10 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    opened to detach glints and midribs; only inside plants (vegetation with enclosed holes,
    a ball-sized hole cut by the image border included, and for ball colour the convex hull
    of a plant-sized blob: leaves that only half surround their ball); a neutral (whitish or
-   clipped) pixel brighter than its surroundings counts as ball colour where enclosed;
+   clipped) pixel brighter than its surroundings counts as ball colour where enclosed; a
+   vegetation pixel redder in r/g than the leaves around it (about a plant) by
+   ``blanched_ratio_min`` and brighter than them is a ball pixel too, whatever its
+   saturation or crinkle (a blanched heart: yellow, cream);
 3. splitting: components with more than one distance-transform peak are split (each pixel to
    the inscribed disc it lies deepest in: the distance-transform watershed for touching
    discs); a split part's centre comes from a circle fit to its share of the outline;
@@ -31,7 +34,10 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    A blob too large for a ball (pale inner wrapper leaves joined to it in soft light) is
    replaced by its palest parts (Otsu's threshold of the ball score over the blob).
    A candidate darker than the leaf pixels around it is refused (soil seen through a canopy
-   gap: a ball is paler, so brighter, than its own leaves); one head per plant: a smaller
+   gap: a ball is paler, so brighter, than its own leaves), and so is one the ball score
+   found less than ``weak_ball_core_share`` of (mostly blanched-heart or hysteresis pixels)
+   whose plant does not reach the smallest plant's radius from its centre (a sunlit patch
+   near a plant's edge, a yellowing weed leaf on soil); one head per plant: a smaller
    candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or
    smaller than ``stage_ratio_min`` of it within its largest plant (ball radius /
    ``ball_fraction_min``: one planting is of one growth stage), or a second one in a
@@ -67,7 +73,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Generic, NamedTuple, TypeVar
 
 import cv2
 import numpy as np
@@ -87,6 +93,7 @@ from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_peri
 from .pixel_scale import PixelScale
 from .segmentation import (
     Planes,
+    disc_share,
     disk,
     excess_green,
     fill_holes,
@@ -166,6 +173,9 @@ BLANCHED_WINDOW = 8.0
 """Side of the box (in smallest ball radii) over which the leaves' mean r/g and brightness are
 taken for ``LettuceDetector._blanched``: about one plant."""
 
+BLANCHED_DOWNSCALE = 4
+"""Those means are taken on a copy of the work image this many times smaller per side."""
+
 PLANT_SOLIDITY_MIN = 0.7
 """Smallest area / convex-hull area of a plant's vegetation blob, for the rosette fallback and
 the plant-centre rule: lobed frame leaves leave bays; two plants grown together are told by
@@ -197,6 +207,30 @@ def _disk(radius_px: int) -> np.ndarray:
 def _u8(mask: np.ndarray) -> np.ndarray:
     """A bool mask as the uint8 0/255 mask OpenCV's morphology takes (no copy of the bools)."""
     return mask.view(np.uint8) * np.uint8(255)
+
+
+def plant_depth_px(plants: np.ndarray) -> np.ndarray:
+    """Distance (px, float32) from each pixel of the uint8 plant mask to the nearest pixel
+    outside it (soil), 0 outside; the image border is not soil (a plant cut by it reaches
+    beyond it)."""
+    padded = cv2.copyMakeBorder(plants, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
+    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+
+
+T = TypeVar("T")
+
+
+class _Lazy(Generic[T]):
+    """A value made on first ``get()`` (a per-frame map only some frames need)."""
+
+    def __init__(self, make: Callable[[], T]) -> None:
+        self._make = make
+        self._value: T | None = None
+
+    def get(self) -> T:
+        if self._value is None:
+            self._value = self._make()
+        return self._value
 
 
 def moment_elongation(m: Mapping[str, float]) -> float:
@@ -319,12 +353,21 @@ class DetectorParams:
                                            "head gets one at its centroid (with "
                                            "rosette_fallback); not for a tilted camera; 1 = "
                                            "off", 0.0, 1.0)
-    blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r / (g + 8) is more than "
-                                      "this above the mean of the leaves around it (about "
-                                      "a plant) and that is brighter than they are is a ball "
-                                      "pixel (a blanched heart, whatever its saturation or "
-                                      "texture: yellow and cream hearts); 0 = off (the "
-                                      "default; detect-fit tries 0.05-0.12)", 0.0, 1.0)
+    blanched_ratio_min: float = param(0.08, "a vegetation pixel whose r / (g + 8) is more "
+                                      "than this above the mean of the leaves around it "
+                                      "(about a plant) and that is brighter than they are "
+                                      "is a ball pixel (a blanched heart, whatever its "
+                                      "saturation or texture: yellow and cream hearts; "
+                                      "see weak_ball_core_share); 0 = off (detect-fit "
+                                      "tries 0-0.12)", 0.0, 1.0)
+    weak_ball_core_share: float = param(0.7, "a ball candidate whose disc holds less than "
+                                        "this share of pixels the ball score found (made "
+                                        "mostly of blanched-heart pixels or grown by the "
+                                        "hysteresis: a pale leaf patch, a weed leaf, a "
+                                        "glint) must lie inside its plant: the plant "
+                                        "reaches the smallest plant's radius (ball radius "
+                                        "/ ball_fraction_max) from its centre all round; "
+                                        "0 = off", 0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
     border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
@@ -472,11 +515,15 @@ class _RateLimitedWarner:
 
 
 class BallPixels(NamedTuple):
-    """Per-frame ball-mask intermediates (work scale): the ball score (float32) and the core
-    mask (bool) before the hysteresis grew it into its rim."""
+    """Per-frame ball-mask intermediates (work scale): the ball score (float32), the core
+    mask (bool) before the hysteresis grew it into its rim, the part of that core the ball
+    score found (bool: without the blanched-heart pixels) and the plants (uint8 0/255:
+    vegetation with the holes it encloses and what a plant-sized blob half surrounds)."""
 
     score: np.ndarray
     core: np.ndarray
+    scored: np.ndarray
+    plants: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -655,6 +702,7 @@ class LettuceDetector:
         # expected sizes at each blob's own ground sampling (a tilted camera's varies)
         local = self._local_gsd([(b.u, b.v) for b in blobs], sx, sy) / gsd
         candidates: list[tuple[_Blob, float]] = []
+        plant_depth = _Lazy(lambda: plant_depth_px(pixels.plants))
         for b, f in zip(blobs, local, strict=True):
             if b.outline is not None and b.area > math.pi * (ball_r_max / f) ** 2:
                 cores = self._paler_core(b, veg, ball_r_min / f, ball_r_max / f, pixels)
@@ -672,6 +720,9 @@ class LettuceDetector:
             conf = self._ball_confidence(b, ball_r_min / f, ball_r_max / f, counts)
             if conf > 0.0 and self._darker_than_its_leaves(planes.hi, veg, b):
                 counts["rejected_dark"] = counts.get("rejected_dark", 0) + 1
+                conf = 0.0
+            if conf > 0.0 and not self._inside_its_plant(b, pixels, plant_depth):
+                counts["rejected_outside_plant"] = counts.get("rejected_outside_plant", 0) + 1
                 conf = 0.0
             if b.at_border or b.occluded:
                 conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
@@ -778,12 +829,13 @@ class LettuceDetector:
         thr = threshold_clamped(score, -1.0, 2.0, p.ball_score_min, p.ball_score_max,
                                 (veg > 0) & colour_ok)
         core = (score > np.float32(thr)) & colour_ok & inside
+        scored = core
         blanched = None
         if p.blanched_ratio_min > 0.0:
             blanched = self._blanched(pale, veg, planes, r_min_px) & inside
             if clipped is not None:
                 blanched &= ~clipped
-            core |= blanched
+            core = core | blanched
         mask = _u8(core)
         k = max(1, round(0.5 * r_min_px))
         mask = open_close(mask, k, 1)
@@ -796,7 +848,7 @@ class LettuceDetector:
         cross = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         for _ in range(max(1, round(0.6 * r_min_px))):
             mask = cv2.bitwise_and(cv2.dilate(mask, cross), weak)
-        return open_close(mask, k, 0), BallPixels(score, core)
+        return open_close(mask, k, 0), BallPixels(score, core, scored, hull)
 
     def _blanched(self, pale: np.ndarray, veg: np.ndarray, planes: Planes,
                   r_min_px: float) -> np.ndarray:
@@ -808,12 +860,25 @@ class LettuceDetector:
         shade (white, cream, yellow or pale green), saturation or crinkle, which the ball
         score's fixed weights assume. ``pale``: r / (g + 8); all work-scale."""
         p = self.params
-        k = max(3, round(BLANCHED_WINDOW * r_min_px) | 1)
         bright = planes.hi
         leaf = (veg > 0).astype(np.float32)
-        share = np.maximum(cv2.blur(leaf, (k, k)), np.float32(1e-6))
-        around = cv2.divide(cv2.blur(cv2.multiply(pale, leaf), (k, k)), share)
-        light = cv2.divide(cv2.blur(cv2.multiply(bright, leaf), (k, k)), share)
+        # box means over about a plant vary slowly: taken on a copy BLANCHED_DOWNSCALE times
+        # smaller per side and interpolated back
+        h, w = veg.shape
+        f = BLANCHED_DOWNSCALE
+        k = max(1, round(BLANCHED_WINDOW * r_min_px / f)) | 1
+
+        def box_sum(plane: np.ndarray) -> np.ndarray:
+            down = cv2.resize(plane, (max(1, w // f), max(1, h // f)),
+                              interpolation=cv2.INTER_AREA)
+            return cv2.blur(down, (k, k))
+
+        def back(plane: np.ndarray) -> np.ndarray:
+            return cv2.resize(plane, (w, h), interpolation=cv2.INTER_LINEAR)
+
+        share = np.maximum(box_sum(leaf), np.float32(1e-6))
+        around = back(cv2.divide(box_sum(cv2.multiply(pale, leaf)), share))
+        light = back(cv2.divide(box_sum(cv2.multiply(bright, leaf)), share))
         return ((cv2.subtract(pale, around) > np.float32(p.blanched_ratio_min))
                 & (bright > light) & (pale < np.float32(p.pale_ratio_max))
                 & (planes.g8 > planes.b8) & (veg > 0))
@@ -1092,6 +1157,24 @@ class LettuceDetector:
         ring = self._ring_fraction(veg, c.u, c.v, c.r)
         return _Blob(c.u, c.v, math.pi * c.r * c.r, c.roundness, solidity, 1.0, ring, False,
                      False, c.visible_fraction, occluded=True)
+
+    def _inside_its_plant(self, b: _Blob, pixels: BallPixels,
+                          depth: _Lazy[np.ndarray]) -> bool:
+        """False for a weakly scored candidate (less than ``weak_ball_core_share`` of its
+        disc found by the ball score) whose plant does not reach the smallest plant's
+        radius (its radius / ``ball_fraction_max``) from its centre: a head's wrapper leaves
+        surround its ball, and a pale patch on a leaf near the plant's edge, or a weed
+        leaf on soil, has soil closer than that. True for every other candidate."""
+        share_min = self.params.weak_ball_core_share
+        if share_min <= 0.0:
+            return True
+        r = math.sqrt(b.area / math.pi)
+        if disc_share(pixels.scored, b.u, b.v, r) >= share_min:
+            return True
+        d = depth.get()
+        h, w = d.shape
+        reach = float(d[min(h - 1, max(0, round(b.v))), min(w - 1, max(0, round(b.u)))])
+        return reach >= r / self.params.ball_fraction_max
 
     def _shape_map(self, u: float, v: float) -> np.ndarray | None:
         """Unit-determinant pixel -> ground shape map at work-scale pixel (u, v)."""

@@ -7,6 +7,7 @@ clipped to its range *before* any cast to uint8. Images are BGR uint8 (OpenCV or
 
 from __future__ import annotations
 
+import math
 from functools import cached_property
 
 import cv2
@@ -148,6 +149,21 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 255)
     holes = cv2.bitwise_not(flood)[1:-1, 1:-1]
     return cv2.bitwise_or(mask, holes)
+
+
+def disc_share(mask: np.ndarray, u: float, v: float, r: float) -> float:
+    """Share of the pixels of the disc centred (u, v) with radius r (px) that are set in the
+    2-D ``mask`` (bool or 0/255), counting only the disc's pixels inside the image; 0 when
+    none is."""
+    h, w = mask.shape[:2]
+    x0, x1 = max(0, math.floor(u - r)), min(w, math.ceil(u + r) + 1)
+    y0, y1 = max(0, math.floor(v - r)), min(h, math.ceil(v + r) + 1)
+    if x0 >= x1 or y0 >= y1:
+        return 0.0
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    disc = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
+    n = int(np.count_nonzero(disc))
+    return float(np.count_nonzero(mask[y0:y1, x0:x1][disc])) / n if n else 0.0
 
 
 def fill_hulls(mask: np.ndarray, min_area_px: float, max_area_px: float) -> np.ndarray:

@@ -46,7 +46,7 @@ camera_node:
       max_elongation: 1.6
       min_leaf_ring: 0.6
       blanched_ratio_min: 0.08  # r/g above the leaves around (a yellow heart): 0 = off
-      weak_ball_core_share: 0.7  # a candidate with less of the ball score must lie inside its plant; 0 = off
+      weak_ball_core_share: 0.7  # less of its disc found by the ball score: must lie inside its plant; 0 = off
       border_margin_px: 2
       border_min_visible: 0.5
       occluded_min_visible: 0.7

@@ -70,14 +70,18 @@ def test_disc_share_counts_the_disc_pixels_inside_the_image() -> None:
 
 
 def _pixels(scored: np.ndarray, plants: np.ndarray) -> BallPixels:
-    return BallPixels(np.zeros(scored.shape, np.float32), scored, scored, plants)
+    """Ball-mask intermediates whose core (blanched pixels included) is the whole frame and
+    whose score-found part is ``scored``: the rule must read the latter."""
+    return BallPixels(np.zeros(scored.shape, np.float32), np.ones(scored.shape, bool), scored,
+                      plants)
 
 
 def test_a_weakly_scored_candidate_must_lie_inside_its_plant() -> None:
     """A candidate the ball score found less than ``weak_ball_core_share`` of is kept only
     where its plant reaches r / ``ball_fraction_max`` from its centre all round (the smallest
     plant around a ball of its size); a well-scored one is kept anywhere; 0 turns the rule
-    off."""
+    off. The share counts score-found pixels only, of the seen part of a ball under a
+    leaf."""
     h, w = 120, 160
     yy, xx = np.mgrid[:h, :w]
     plant = ((xx - 80) ** 2 + (yy - 60) ** 2 <= 40 ** 2).astype(np.uint8) * 255
@@ -94,6 +98,12 @@ def test_a_weakly_scored_candidate_must_lie_inside_its_plant() -> None:
     assert det._inside_its_plant(rim, _pixels(scored, plant), depth)
     off = LettuceDetector(dataclasses.replace(det.params, weak_ball_core_share=0.0))
     assert off._inside_its_plant(rim, _pixels(none, plant), depth)
+    # a ball under a leaf is judged on its seen part
+    part = (xx - 110) ** 2 + (yy - 60) ** 2 <= 0.55 * r ** 2  # 55 % of the disc
+    assert not det._inside_its_plant(rim, _pixels(part, plant), depth)
+    hidden = dataclasses.replace(rim, occluded=True, visible=0.7)
+    assert det._inside_its_plant(hidden, _pixels(part, plant), depth)  # 0.55 >= 0.7 x 0.7
+
     # the image border is not soil: a plant cut by it still reaches beyond it
     cut = np.zeros((h, w), np.uint8)
     cut[:, :30] = 255

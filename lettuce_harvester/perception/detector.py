@@ -211,10 +211,9 @@ def _u8(mask: np.ndarray) -> np.ndarray:
 
 def plant_depth_px(plants: np.ndarray) -> np.ndarray:
     """Distance (px, float32) from each pixel of the uint8 plant mask to the nearest pixel
-    outside it (soil), 0 outside; the image border is not soil (a plant cut by it reaches
-    beyond it)."""
-    padded = cv2.copyMakeBorder(plants, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
-    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+    outside it (soil), 0 outside. The image border is not soil (a plant cut by it reaches
+    beyond it): OpenCV's distance transform measures to zero pixels of the image only."""
+    return cv2.distanceTransform(plants, cv2.DIST_L2, 5)
 
 
 T = TypeVar("T")
@@ -367,7 +366,8 @@ class DetectorParams:
                                         "glint) must lie inside its plant: the plant "
                                         "reaches the smallest plant's radius (ball radius "
                                         "/ ball_fraction_max) from its centre all round; "
-                                        "0 = off", 0.0, 1.0)
+                                        "applies with the blanched route off too; 0 = off",
+                                        0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
     border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
@@ -862,11 +862,11 @@ class LettuceDetector:
         p = self.params
         bright = planes.hi
         leaf = (veg > 0).astype(np.float32)
-        # box means over about a plant vary slowly: taken on a copy BLANCHED_DOWNSCALE times
-        # smaller per side and interpolated back
+        # box means over about a plant vary slowly: box sums taken on a copy
+        # BLANCHED_DOWNSCALE times smaller per side (the nearest odd box), interpolated back
         h, w = veg.shape
         f = BLANCHED_DOWNSCALE
-        k = max(1, round(BLANCHED_WINDOW * r_min_px / f)) | 1
+        k = max(1, 2 * round((BLANCHED_WINDOW * r_min_px / f - 1.0) / 2.0) + 1)
 
         def box_sum(plane: np.ndarray) -> np.ndarray:
             down = cv2.resize(plane, (max(1, w // f), max(1, h // f)),
@@ -876,9 +876,9 @@ class LettuceDetector:
         def back(plane: np.ndarray) -> np.ndarray:
             return cv2.resize(plane, (w, h), interpolation=cv2.INTER_LINEAR)
 
-        share = np.maximum(box_sum(leaf), np.float32(1e-6))
-        around = back(cv2.divide(box_sum(cv2.multiply(pale, leaf)), share))
-        light = back(cv2.divide(box_sum(cv2.multiply(bright, leaf)), share))
+        share = np.maximum(back(box_sum(leaf)), np.float32(1e-6))
+        around = cv2.divide(back(box_sum(cv2.multiply(pale, leaf))), share)
+        light = cv2.divide(back(box_sum(cv2.multiply(bright, leaf))), share)
         return ((cv2.subtract(pale, around) > np.float32(p.blanched_ratio_min))
                 & (bright > light) & (pale < np.float32(p.pale_ratio_max))
                 & (planes.g8 > planes.b8) & (veg > 0))
@@ -1164,12 +1164,17 @@ class LettuceDetector:
         disc found by the ball score) whose plant does not reach the smallest plant's
         radius (its radius / ``ball_fraction_max``) from its centre: a head's wrapper leaves
         surround its ball, and a pale patch on a leaf near the plant's edge, or a weed
-        leaf on soil, has soil closer than that. True for every other candidate."""
+        leaf on soil, has soil closer than that. True for every other candidate. The share
+        is of the disc's seen part (a ball under a leaf: its ``visible`` share; cut by the
+        image border: its part inside the image). A shaded ball measured by the edge around
+        its lit cap (``rim``) is judged too: on the development worlds exempting those found
+        7 more heads and 10 more false ones."""
         share_min = self.params.weak_ball_core_share
         if share_min <= 0.0:
             return True
         r = math.sqrt(b.area / math.pi)
-        if disc_share(pixels.scored, b.u, b.v, r) >= share_min:
+        seen = b.visible if b.occluded else 1.0
+        if disc_share(pixels.scored, b.u, b.v, r) >= share_min * seen:
             return True
         d = depth.get()
         h, w = d.shape

@@ -1,12 +1,11 @@
-"""detect-fit on a world the detector was not made with: the fourth development world.
+"""detect-fit on worlds the detector was not made with: the development worlds devset4, devset5.
 
-    python benchmarks/bench_detect_fit_devset4.py [--fit 5] [--held 11] [--seed 0]
-        [--conditions weeds_chlorotic young_weedy red_varieties closed_canopy dead_leaves
-         nominal] [--jobs 2]
+    python benchmarks/bench_detect_fit_dev.py [--world devset4|devset5] [--fit 5] [--held 11]
+        [--seed 0] [--conditions ...] [--jobs 2]
 
-Per condition of ``benchmarks/devset4`` (written by a helper who read neither the detector
-nor the package's renderer): ``--fit`` frames are labelled with their truth head centres
-(heads at least half in the frame, as a user would label them) and fitted with
+Per condition of ``benchmarks/<world>`` (each written by a helper who read neither the
+detector nor the package's renderer): ``--fit`` frames are labelled with their truth head
+centres (heads at least half in the frame, as a user would label them) and fitted with
 ``perception.fit.fit`` from the defaults of ``config/camera.yaml``; ``--held`` other frames
 of the same condition are scored with the defaults and with the fitted parameters, by the
 development worlds' rules (``benchmarks/dev_bench.py``: heads at least half in the frame are
@@ -14,12 +13,13 @@ required, match radius max(40 px, ball radius px)). Prints per condition the fit
 evaluations, F1 on the fit frames before / after, and recall / precision / F1 on the held
 frames, defaults against fitted; then the totals. This is the issue's "detect-fit on 5
 labelled images beats the defaults on held-out images of the same scene type" on frames from
-outside the package.
+outside the package. ``bench_detect_fit_devset4.py`` is this with ``--world devset4``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -31,7 +31,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.dev_bench import score_frame
-from benchmarks.devset4.world import CONDITIONS, render
 from lettuce_harvester.perception.detector import (
     DetectorParams,
     LettuceDetector,
@@ -41,12 +40,22 @@ from lettuce_harvester.perception.fit import Sample, fit
 from lettuce_harvester.perception.image_setup import setup_for
 from lettuce_harvester.perception.labels import LabelPoint
 
-DEFAULT_CONDITIONS = ("weeds_chlorotic", "young_weedy", "red_varieties", "closed_canopy",
-                      "dead_leaves", "nominal")
+DEFAULT_CONDITIONS = {
+    "devset4": ("weeds_chlorotic", "young_weedy", "red_varieties", "closed_canopy",
+                "dead_leaves", "nominal"),
+    "devset5": ("closed_canopy", "closed_canopy_shadow", "pale_centres", "nominal",
+                "red_varieties", "young_mixed"),
+}
+"""Per world, the conditions fitted when ``--conditions`` is not given."""
 
 
-def _render(job: tuple[str, int]) -> tuple[np.ndarray, Any, Any]:
-    return render(*job)
+def _world(name: str) -> Any:
+    return importlib.import_module(f"benchmarks.{name}.world")
+
+
+def _render(job: tuple[str, str, int]) -> tuple[np.ndarray, Any, Any]:
+    world, condition, seed = job
+    return _world(world).render(condition, seed)
 
 
 def _counts(frames: list[tuple[np.ndarray, Any, Any]], params: DetectorParams
@@ -68,15 +77,19 @@ def _rpf(req: int, det: int, tp: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Command line entry: prints the table; 0, or 2 for an unknown condition."""
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--world", choices=sorted(DEFAULT_CONDITIONS), default="devset5",
+                    help="development world")
     ap.add_argument("--fit", type=int, default=5, help="labelled frames fitted on")
     ap.add_argument("--held", type=int, default=11, help="other frames scored")
     ap.add_argument("--seed", type=int, default=0, help="first frame seed")
-    ap.add_argument("--conditions", nargs="+", default=list(DEFAULT_CONDITIONS))
+    ap.add_argument("--conditions", nargs="+", help="default: the world's list above")
     ap.add_argument("--jobs", type=int, default=2, help="render processes")
     a = ap.parse_args(argv)
-    unknown = [c for c in a.conditions if c not in CONDITIONS]
+    known = _world(a.world).CONDITIONS
+    conditions = a.conditions or list(DEFAULT_CONDITIONS[a.world])
+    unknown = [c for c in conditions if c not in known]
     if unknown:
-        print(f"unknown condition(s) {unknown}; known: {', '.join(CONDITIONS)}",
+        print(f"unknown condition(s) {unknown}; known: {', '.join(known)}",
               file=sys.stderr)
         return 2
     _, base = load_camera_config()
@@ -85,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'condition':16} {'fit s':>6} {'evals':>5}  fit F1 before/after   "
           f"held default R P F1     held fitted R P F1")
     with ProcessPoolExecutor(max(1, a.jobs)) as pool:
-        for cond in a.conditions:
-            frames = list(pool.map(_render, [(cond, a.seed + k) for k in range(n)]))
+        for cond in conditions:
+            frames = list(pool.map(_render, [(a.world, cond, a.seed + k)
+                                              for k in range(n)]))
             samples = [Sample(f"{cond}_{a.seed + k}", image, setup_for(camera, 640, 480),
                               [LabelPoint(h.u, h.v) for h in heads
                                if h.visible_fraction >= 0.5])

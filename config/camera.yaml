@@ -45,8 +45,8 @@ camera_node:
       min_solidity: 0.85
       max_elongation: 1.6
       min_leaf_ring: 0.6
-      blanched_ratio_min: 0.08  # r/g above the leaves around (a yellow heart): 0 = off
-      weak_ball_core_share: 0.7  # less of its disc found by the ball score: must lie inside its plant; 0 = off
+      blanched_ratio_min: 0.0  # r/g above the leaves around (a yellow heart): 0 = off; try 0.08
+      weak_ball_core_share: 0.0  # less of its disc found by the ball score: must lie inside its plant; 0 = off; try 0.7 with the above
       border_margin_px: 2
       border_min_visible: 0.5
       occluded_min_visible: 0.7

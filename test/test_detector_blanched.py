@@ -1,5 +1,7 @@
-"""The blanched-heart route of the ball mask (``detector.blanched_ratio_min``, on by default)
-and the guard that keeps it from taking leaves for hearts (``weak_ball_core_share``).
+"""The blanched-heart route of the ball mask (``detector.blanched_ratio_min``) and the guard
+that keeps it from taking leaves for hearts (``weak_ball_core_share``), both off by default
+(on the held-out generator they cost pale-centre, exposure and oblique heads; see the
+README) and tried by ``detect-fit``.
 
 A head's inner leaves hold less chlorophyll than its wrapper leaves, so they are paler and
 redder against them whatever their shade, saturation or crinkle. Checked on frames of the
@@ -48,8 +50,8 @@ def _score(condition: str, seed: int, params: DetectorParams,
 
 @pytest.mark.parametrize("condition, seed", [("pale_centre", 4), ("closed_canopy", 6)])
 def test_blanched_hearts_are_found_when_the_route_is_on(condition: str, seed: int) -> None:
-    """With ``blanched_ratio_min`` 0.08 (the default) at least 3 more heads of the frame are
-    found than with the route off, with no more false positives."""
+    """With ``blanched_ratio_min`` 0.08 at least 3 more heads of the frame are found than with
+    the route off (the default), with no more false positives."""
     _, params = load_camera_config()
     off = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.0))
     on = _score(condition, seed, dataclasses.replace(params, blanched_ratio_min=0.08))
@@ -89,8 +91,8 @@ def test_a_weakly_scored_candidate_must_lie_inside_its_plant() -> None:
     r = 10.0  # ball radius, px: the smallest plant around it has radius r / 0.7 = 14.3 px
     centre = _Blob(80.0, 60.0, math.pi * r * r, 1.0, 1.0, 1.0, 1.0, False)
     rim = _Blob(80.0 + 30.0, 60.0, math.pi * r * r, 1.0, 1.0, 1.0, 1.0, False)  # 10 px in
-    det = LettuceDetector()
-    assert det.params.weak_ball_core_share == 0.7 and det.params.ball_fraction_max == 0.7
+    det = LettuceDetector(DetectorParams(weak_ball_core_share=0.7))
+    assert det.params.ball_fraction_max == 0.7
     depth = _Lazy(lambda: plant_depth_px(plant))
     assert det._inside_its_plant(centre, _pixels(none, plant), depth)
     assert not det._inside_its_plant(rim, _pixels(none, plant), depth)
@@ -114,11 +116,12 @@ def test_a_weakly_scored_candidate_must_lie_inside_its_plant() -> None:
 @pytest.mark.parametrize("seed", [1, 12])
 def test_weed_leaves_taken_for_hearts_are_refused(seed: int) -> None:
     """On devset4's chlorotic-weed frames the route takes yellowing weed leaves for hearts;
-    with ``weak_ball_core_share`` (the default 0.7) at least 2 fewer false positives remain
-    than with it off, and no head is lost."""
+    with ``weak_ball_core_share`` 0.7 at least 2 fewer false positives remain than with it
+    off, and no head is lost."""
     _, params = load_camera_config()
-    off = _score("weeds_chlorotic", seed, dataclasses.replace(params, weak_ball_core_share=0.0),
-                 render4)
-    on = _score("weeds_chlorotic", seed, params, render4)
+    route = dataclasses.replace(params, blanched_ratio_min=0.08)
+    off = _score("weeds_chlorotic", seed, route, render4)
+    on = _score("weeds_chlorotic", seed, dataclasses.replace(route, weak_ball_core_share=0.7),
+                render4)
     assert on[1] <= off[1] - 2, (off, on)
     assert on[0] >= off[0], (off, on)

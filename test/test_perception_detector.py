@@ -271,12 +271,12 @@ def test_pale_patch_off_its_plants_centre_is_not_the_head(seed: int) -> None:
     """On open soil a ball whose disc stays more than plant_centre_offset_max of its plant's
     radius from the plant's centre is a wrapper leaf: the left plant is reported at its
     centre (the plant's centroid), not at the patch 52 px away; the centred ball of
-    the right plant is kept. With the rule off (1.0) the patch is taken for the head.
-    (``weak_ball_core_share`` is off here, as it too drops this patch when the blanched route
-    joins leaf pixels to it: 12 px from the plant's edge is nearer than the smallest plant's
-    radius. With the defaults the heads are the same.)"""
+    the right plant is kept. With the rule off (1.0) the patch is taken for the head. With
+    the optional blanched route and weak-ball guard on, the guard drops the patch first (the
+    route joins leaf pixels to it, and 12 px from the plant's edge is nearer than the
+    smallest plant's radius): the heads are the same."""
     img = _patch_beside_a_hidden_head(seed)
-    base = dataclasses.replace(DetectorParams(), weak_ball_core_share=0.0)
+    base = DetectorParams()
     res = LettuceDetector(base).detect(img)
     assert res.counts.get("rejected_off_centre") == 1 and res.counts.get("plant_centre") == 1
     got = sorted((round(h.u), round(h.v)) for h in res.heads)
@@ -286,7 +286,8 @@ def test_pale_patch_off_its_plants_centre_is_not_the_head(seed: int) -> None:
     off = dataclasses.replace(base, plant_centre_offset_max=1.0)
     got = sorted((round(h.u), round(h.v)) for h in LettuceDetector(off).detect(img).heads)
     assert np.hypot(got[0][0] - 252, got[0][1] - 240) <= 2.0
-    got = sorted((round(h.u), round(h.v)) for h in LettuceDetector().detect(img).heads)
+    guarded = dataclasses.replace(base, blanched_ratio_min=0.08, weak_ball_core_share=0.7)
+    got = sorted((round(h.u), round(h.v)) for h in LettuceDetector(guarded).detect(img).heads)
     assert len(got) == 2
     assert np.hypot(got[0][0] - 200, got[0][1] - 240) <= 4.0
     assert np.hypot(got[1][0] - 440, got[1][1] - 240) <= 2.0
@@ -310,10 +311,10 @@ def test_centred_ball_survives_a_larger_patch_off_its_plants_centre() -> None:
     img[np.hypot(xx - 320, yy - 240) <= 24] = (150, 225, 185)  # the ball
     img[np.hypot(xx - 376, yy - 240) <= 30] = (150, 225, 185)  # the patch
     img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
-    assert [(round(h.u), round(h.v)) for h in LettuceDetector().detect(img).heads] == \
-        [(320, 240)]
-    # the off-centre rule on its own (weak_ball_core_share drops this patch first otherwise)
-    base = dataclasses.replace(DetectorParams(), weak_ball_core_share=0.0)
+    guarded = DetectorParams(blanched_ratio_min=0.08, weak_ball_core_share=0.7)
+    assert [(round(h.u), round(h.v)) for h in LettuceDetector(guarded).detect(img).heads] == \
+        [(320, 240)]  # the same with the optional guard, which drops the patch first
+    base = DetectorParams()
     res = LettuceDetector(base).detect(img)
     assert [(round(h.u), round(h.v)) for h in res.heads] == [(320, 240)]
     assert res.heads[0].confidence > 0.6 and res.counts.get("rejected_off_centre") == 1

@@ -13,10 +13,10 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    opened to detach glints and midribs; only inside plants (vegetation with enclosed holes,
    a ball-sized hole cut by the image border included, and for ball colour the convex hull
    of a plant-sized blob: leaves that only half surround their ball); a neutral (whitish or
-   clipped) pixel brighter than its surroundings counts as ball colour where enclosed; a
-   vegetation pixel redder in r/g than the leaves around it (about a plant) by
-   ``blanched_ratio_min`` and brighter than them is a ball pixel too, whatever its
-   saturation or crinkle (a blanched heart: yellow, cream);
+   clipped) pixel brighter than its surroundings counts as ball colour where enclosed;
+   optionally (``blanched_ratio_min``, off by default) a vegetation pixel redder in r/g than
+   the leaves around it (about a plant) by that much and brighter than them is a ball pixel
+   too, whatever its saturation or crinkle (a blanched heart: yellow, cream);
 3. splitting: components with more than one distance-transform peak are split (each pixel to
    the inscribed disc it lies deepest in: the distance-transform watershed for touching
    discs); a split part's centre comes from a circle fit to its share of the outline;
@@ -34,10 +34,11 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    A blob too large for a ball (pale inner wrapper leaves joined to it in soft light) is
    replaced by its palest parts (Otsu's threshold of the ball score over the blob).
    A candidate darker than the leaf pixels around it is refused (soil seen through a canopy
-   gap: a ball is paler, so brighter, than its own leaves), and so is one the ball score
-   found less than ``weak_ball_core_share`` of (mostly blanched-heart or hysteresis pixels)
-   whose plant does not reach the smallest plant's radius from its centre (a sunlit patch
-   near a plant's edge, a yellowing weed leaf on soil); one head per plant: a smaller
+   gap: a ball is paler, so brighter, than its own leaves), and, optionally
+   (``weak_ball_core_share``, off by default), so is one the ball score found less than that
+   share of (mostly blanched-heart or hysteresis pixels) whose plant does not reach the
+   smallest plant's radius from its centre (a sunlit patch near a plant's edge, a yellowing
+   weed leaf on soil); one head per plant: a smaller
    candidate nearer to a larger one than two plants can be (``plant_overlap_max``), or
    smaller than ``stage_ratio_min`` of it within its largest plant (ball radius /
    ``ball_fraction_min``: one planting is of one growth stage), or a second one in a
@@ -352,22 +353,22 @@ class DetectorParams:
                                            "head gets one at its centroid (with "
                                            "rosette_fallback); not for a tilted camera; 1 = "
                                            "off", 0.0, 1.0)
-    blanched_ratio_min: float = param(0.08, "a vegetation pixel whose r / (g + 8) is more "
+    blanched_ratio_min: float = param(0.0, "a vegetation pixel whose r / (g + 8) is more "
                                       "than this above the mean of the leaves around it "
                                       "(about a plant) and that is brighter than they are "
                                       "is a ball pixel (a blanched heart, whatever its "
                                       "saturation or texture: yellow and cream hearts; "
-                                      "see weak_ball_core_share); 0 = off (detect-fit "
-                                      "tries 0-0.12)", 0.0, 1.0)
-    weak_ball_core_share: float = param(0.7, "a ball candidate whose disc holds less than "
+                                      "with it, try weak_ball_core_share 0.7); 0 = off "
+                                      "(the default; detect-fit tries 0.05-0.12)", 0.0, 1.0)
+    weak_ball_core_share: float = param(0.0, "a ball candidate whose disc holds less than "
                                         "this share of pixels the ball score found (made "
                                         "mostly of blanched-heart pixels or grown by the "
                                         "hysteresis: a pale leaf patch, a weed leaf, a "
                                         "glint) must lie inside its plant: the plant "
                                         "reaches the smallest plant's radius (ball radius "
                                         "/ ball_fraction_max) from its centre all round; "
-                                        "applies with the blanched route off too; 0 = off",
-                                        0.0, 1.0)
+                                        "applies with the blanched route off too; 0 = off "
+                                        "(the default; detect-fit tries 0.5-0.9)", 0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
     border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "

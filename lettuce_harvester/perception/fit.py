@@ -261,7 +261,7 @@ MOVES: list[tuple[str, list[Callable[[DetectorParams], dict[str, Any]]]]] = [
     ("min_confidence", [_set("min_confidence", v) for v in (0.2, 0.4, 0.5)]),
     ("rosette_fallback", [lambda p: {"rosette_fallback": not p.rosette_fallback}]),
     ("blanched_ratio_min", [_set("blanched_ratio_min", v) for v in (0.0, 0.05, 0.08, 0.12)]),
-    ("weak_ball_core_share", [_set("weak_ball_core_share", v) for v in (0.0, 0.5, 0.9)]),
+    ("weak_ball_core_share", [_set("weak_ball_core_share", v) for v in (0.5, 0.7, 0.9)]),
     ("stage_ratio_min", [_set("stage_ratio_min", v) for v in (0.0, 0.35, 0.55)]),
     ("plant_centre_offset_max", [_set("plant_centre_offset_max", v) for v in (0.15, 0.4, 1.0)]),
     ("rosette_max_cover", [_set("rosette_max_cover", v) for v in (0.2, 0.5, 1.0)]),

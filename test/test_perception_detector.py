@@ -287,7 +287,9 @@ def test_pale_patch_off_its_plants_centre_is_not_the_head(seed: int) -> None:
     got = sorted((round(h.u), round(h.v)) for h in LettuceDetector(off).detect(img).heads)
     assert np.hypot(got[0][0] - 252, got[0][1] - 240) <= 2.0
     guarded = dataclasses.replace(base, blanched_ratio_min=0.08, weak_ball_core_share=0.7)
-    got = sorted((round(h.u), round(h.v)) for h in LettuceDetector(guarded).detect(img).heads)
+    res = LettuceDetector(guarded).detect(img)
+    assert res.counts.get("rejected_outside_plant") == 1
+    got = sorted((round(h.u), round(h.v)) for h in res.heads)
     assert len(got) == 2
     assert np.hypot(got[0][0] - 200, got[0][1] - 240) <= 4.0
     assert np.hypot(got[1][0] - 440, got[1][1] - 240) <= 2.0
@@ -311,9 +313,11 @@ def test_centred_ball_survives_a_larger_patch_off_its_plants_centre() -> None:
     img[np.hypot(xx - 320, yy - 240) <= 24] = (150, 225, 185)  # the ball
     img[np.hypot(xx - 376, yy - 240) <= 30] = (150, 225, 185)  # the patch
     img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
-    guarded = DetectorParams(blanched_ratio_min=0.08, weak_ball_core_share=0.7)
-    assert [(round(h.u), round(h.v)) for h in LettuceDetector(guarded).detect(img).heads] == \
-        [(320, 240)]  # the same with the optional guard, which drops the patch first
+    guarded = LettuceDetector(DetectorParams(blanched_ratio_min=0.08,
+                                             weak_ball_core_share=0.7)).detect(img)
+    # the same with the optional guard, which drops the patch first
+    assert [(round(h.u), round(h.v)) for h in guarded.heads] == [(320, 240)]
+    assert guarded.counts.get("rejected_outside_plant") == 1
     base = DetectorParams()
     res = LettuceDetector(base).detect(img)
     assert [(round(h.u), round(h.v)) for h in res.heads] == [(320, 240)]

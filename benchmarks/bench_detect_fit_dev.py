@@ -19,7 +19,6 @@ outside the package. ``bench_detect_fit_devset4.py`` is this with ``--world devs
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -30,10 +29,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.dev_bench import score_frame
+from benchmarks.dev_bench import Counts, frame_counts, world
 from lettuce_harvester.perception.detector import (
     DetectorParams,
-    LettuceDetector,
     load_camera_config,
 )
 from lettuce_harvester.perception.fit import Sample, fit
@@ -49,28 +47,19 @@ DEFAULT_CONDITIONS = {
 """Per world, the conditions fitted when ``--conditions`` is not given."""
 
 
-def _world(name: str) -> Any:
-    return importlib.import_module(f"benchmarks.{name}.world")
-
-
 def _render(job: tuple[str, str, int]) -> tuple[np.ndarray, Any, Any]:
-    world, condition, seed = job
-    return _world(world).render(condition, seed)
+    name, condition, seed = job
+    return world(name).render(condition, seed)
 
 
-def _counts(frames: list[tuple[np.ndarray, Any, Any]], params: DetectorParams
-            ) -> tuple[int, int, int]:
-    """(required heads, counted detections, matches) over ``frames``."""
-    req = det = tp = 0
-    for image, heads, camera in frames:
-        found = LettuceDetector(params, camera).detect(image).heads
-        sc = score_frame(np.array([[h.u, h.v] for h in found], float).reshape(-1, 2), heads)
-        req, det, tp = req + sc["required"], det + sc["detected"], tp + sc["matched"]
-    return req, det, tp
+def _counts(frames: list[tuple[np.ndarray, Any, Any]], params: DetectorParams) -> Counts:
+    """Required heads, counted detections and matches over ``frames``."""
+    return sum((frame_counts(image, heads, camera, params) for image, heads, camera in frames),
+               Counts())
 
 
-def _rpf(req: int, det: int, tp: int) -> str:
-    r, p = tp / max(1, req), tp / max(1, det)
+def _rpf(c: Counts) -> str:
+    r, p = c.matched / max(1, c.required), c.matched / max(1, c.detected)
     return f"{r:.3f} {p:.3f} {2 * r * p / max(1e-9, r + p):.3f}"
 
 
@@ -85,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--conditions", nargs="+", help="default: the world's list above")
     ap.add_argument("--jobs", type=int, default=2, help="render processes")
     a = ap.parse_args(argv)
-    known = _world(a.world).CONDITIONS
+    known = world(a.world).CONDITIONS
     conditions = a.conditions or list(DEFAULT_CONDITIONS[a.world])
     unknown = [c for c in conditions if c not in known]
     if unknown:
@@ -94,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     _, base = load_camera_config()
     n = a.fit + a.held
-    total = {"default": [0, 0, 0], "fitted": [0, 0, 0]}
+    total = {"default": Counts(), "fitted": Counts()}
     print(f"{'condition':16} {'fit s':>6} {'evals':>5}  fit F1 before/after   "
           f"held default R P F1     held fitted R P F1")
     with ProcessPoolExecutor(max(1, a.jobs)) as pool:
@@ -111,11 +100,11 @@ def main(argv: list[str] | None = None) -> int:
             held = frames[a.fit:]
             d, f = _counts(held, base), _counts(held, res.params)
             for key, c in (("default", d), ("fitted", f)):
-                total[key] = [x + y for x, y in zip(total[key], c, strict=True)]
+                total[key] = total[key] + c
             print(f"{cond:16} {seconds:6.1f} {res.evaluations:5d}  {res.before.f1:.3f} -> "
-                  f"{res.after.f1:.3f}        {_rpf(*d)}     {_rpf(*f)}", flush=True)
-    print(f"{'total':16} {'':6} {'':5}  {'':22} {_rpf(*total['default'])}     "
-          f"{_rpf(*total['fitted'])}")
+                  f"{res.after.f1:.3f}        {_rpf(d)}     {_rpf(f)}", flush=True)
+    print(f"{'total':16} {'':6} {'':5}  {'':22} {_rpf(total['default'])}     "
+          f"{_rpf(total['fitted'])}")
     return 0
 
 

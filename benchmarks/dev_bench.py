@@ -4,18 +4,22 @@ and the naive baseline on the same frames, the per-condition table, ``--save`` a
 Scoring: a head is required when at least ``MIN_VISIBLE`` of its plant disc is in the frame;
 detections are matched to heads greedily (``evaluation.match``, nearest first) within
 max(``MIN_RADIUS_PX``, ball radius px); a detection matched to a head less than half visible
-counts neither way. Used by ``bench_detection_devset.py`` and ``bench_detection_devset2.py``,
-each with its world's ``render(condition, seed) -> (bgr image, truth heads, CameraModel)``.
+counts neither way. Used by ``bench_detection_devset*.py``, each with its world's
+``render(condition, seed) -> (bgr image, truth heads, CameraModel)``; the worlds by name
+(``WORLDS``, ``world``) and one frame's summable counts (``Counts``, ``frame_counts``) also by
+``bench_detect_fit_dev.py`` and ``dev_compare.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -24,7 +28,11 @@ import cv2
 import numpy as np
 
 from benchmarks.naive_baseline import detect_naive
-from lettuce_harvester.perception.detector import LettuceDetector, load_camera_config
+from lettuce_harvester.perception.detector import (
+    DetectorParams,
+    LettuceDetector,
+    load_camera_config,
+)
 from lettuce_harvester.perception.evaluation import match
 
 Render = Callable[[str, int], tuple[np.ndarray, Any, Any]]
@@ -54,6 +62,48 @@ def score_frame(det_uv: np.ndarray, heads: Sequence[Any]) -> dict[str, Any]:
     return {"required": len(required), "detected": len(det_uv) - ignored, "matched": len(tp),
             "errors_px": tp, "missed": [j for j in required if j not in matched_g],
             "false_pos": fp}
+
+
+WORLDS = {"devset": "benchmarks.devset.generator", "devset2": "benchmarks.devset2.world",
+          "devset3": "benchmarks.devset3.world", "devset4": "benchmarks.devset4.world",
+          "devset5": "benchmarks.devset5.world"}
+"""The development worlds: name -> module with ``CONDITIONS`` and ``render``."""
+
+
+def world(name: str) -> Any:
+    """A development world's module (``WORLDS``) by name."""
+    return importlib.import_module(WORLDS[name])
+
+
+@dataclass(frozen=True)
+class Counts:
+    """Required heads, counted detections and matches (``score_frame``), summable."""
+
+    required: int = 0
+    detected: int = 0
+    matched: int = 0
+
+    def __add__(self, other: Counts) -> Counts:
+        return Counts(self.required + other.required, self.detected + other.detected,
+                      self.matched + other.matched)
+
+    @property
+    def false(self) -> int:
+        return self.detected - self.matched
+
+    def recall(self) -> float:
+        return self.matched / self.required if self.required else 1.0
+
+    def precision(self) -> float:
+        return self.matched / self.detected if self.detected else 1.0
+
+
+def frame_counts(image: np.ndarray, heads: Sequence[Any], camera: Any,
+                 params: DetectorParams) -> Counts:
+    """The detector with ``params`` on one frame, scored by ``score_frame``."""
+    found = LettuceDetector(params, camera).detect(image).heads
+    sc = score_frame(np.array([[h.u, h.v] for h in found], float).reshape(-1, 2), heads)
+    return Counts(sc["required"], sc["detected"], sc["matched"])
 
 
 def run_one(render: Render, job: tuple[str, int]) -> dict[str, Any]:

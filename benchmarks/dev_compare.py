@@ -22,11 +22,9 @@ condition list (no frame to compare).
 from __future__ import annotations
 
 import argparse
-import importlib
 import pickle
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -36,42 +34,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.dev_bench import score_frame
+from benchmarks.dev_bench import WORLDS, Counts, frame_counts
+from benchmarks.dev_bench import world as dev_world
 from lettuce_harvester.params import ParamError, parse_overrides, to_flat
 from lettuce_harvester.perception.detector import (
     DetectorParams,
-    LettuceDetector,
     detector_params_from_flat,
     load_camera_config,
 )
-
-WORLDS = {"devset": "benchmarks.devset.generator", "devset2": "benchmarks.devset2.world",
-          "devset3": "benchmarks.devset3.world", "devset4": "benchmarks.devset4.world",
-          "devset5": "benchmarks.devset5.world"}
-"""The development worlds: name -> module with ``CONDITIONS`` and ``render``."""
-
-
-@dataclass(frozen=True)
-class Counts:
-    """Required heads, counted detections and matches (``dev_bench.score_frame``)."""
-
-    required: int = 0
-    detected: int = 0
-    matched: int = 0
-
-    def __add__(self, other: Counts) -> Counts:
-        return Counts(self.required + other.required, self.detected + other.detected,
-                      self.matched + other.matched)
-
-    @property
-    def false(self) -> int:
-        return self.detected - self.matched
-
-    def recall(self) -> float:
-        return self.matched / self.required if self.required else 1.0
-
-    def precision(self) -> float:
-        return self.matched / self.detected if self.detected else 1.0
 
 
 def flags(base: Counts, new: Counts, loss: int, false: int) -> list[str]:
@@ -93,7 +63,7 @@ def _frame(world: str, condition: str, seed: int, cache: Path | None
     if path is not None and path.exists():
         png, heads, camera = pickle.loads(path.read_bytes())
         return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), heads, camera
-    image, heads, camera = importlib.import_module(WORLDS[world]).render(condition, seed)
+    image, heads, camera = dev_world(world).render(condition, seed)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         ok, png = cv2.imencode(".png", image)
@@ -102,19 +72,13 @@ def _frame(world: str, condition: str, seed: int, cache: Path | None
     return image, heads, camera
 
 
-def _score(image: np.ndarray, heads: Any, camera: Any, params: DetectorParams) -> Counts:
-    found = LettuceDetector(params, camera).detect(image).heads
-    sc = score_frame(np.array([[h.u, h.v] for h in found], float).reshape(-1, 2), heads)
-    return Counts(sc["required"], sc["detected"], sc["matched"])
-
-
 def _one(settings: tuple[DetectorParams, DetectorParams], cache: Path | None,
          job: tuple[str, str, int]) -> tuple[str, str, Counts, Counts]:
     world, condition, seed = job
     image, heads, camera = _frame(world, condition, seed, cache)
     base, new = settings
-    return world, condition, _score(image, heads, camera, base), _score(image, heads, camera,
-                                                                         new)
+    return world, condition, frame_counts(image, heads, camera, base), frame_counts(image, heads,
+                                                                         camera, new)
 
 
 def _params(base: DetectorParams, items: list[str], source: str) -> DetectorParams:
@@ -155,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dev_compare: {exc}", file=sys.stderr)
         return 2
     jobs = [(w, c, a.seed + k) for w in a.worlds
-            for c in importlib.import_module(WORLDS[w]).CONDITIONS
+            for c in dev_world(w).CONDITIONS
             if not a.conditions or c in a.conditions for k in range(a.frames)]
     if not jobs:
         print(f"dev_compare: no frames: none of the conditions {a.conditions} is in "

@@ -100,9 +100,11 @@ def test_heads_cut_by_the_border_are_reported_and_flagged(
     """The row near the image's left and right edges: every head with >= 60 % of its ball in
     the image is found within 15 mm (centre from the circle of the visible arc), flagged
     ``at_border`` with its visible share within 0.2 of the truth; heads clear of the
-    border are not flagged; no head is reported with less than half visible or outside the
-    frame."""
+    border are not flagged; a head is reported with its centre outside the frame only when
+    flagged, with less than half but at least ``border_min_visible`` of its ball seen and at
+    least ``border_min_confidence``."""
     det = LettuceDetector()
+    p = det.params
     cut = found = flagged_whole = 0
     w, h = det.camera.size
     for style in ("young", "mature"):
@@ -111,8 +113,10 @@ def test_heads_cut_by_the_border_are_reported_and_flagged(
                 t = frame.truth
                 heads = det.detect(frame.image).heads
                 for hd in heads:
-                    assert 0 <= hd.u <= w - 1 and 0 <= hd.v <= h - 1
-                    assert hd.visible_fraction >= 0.5
+                    assert hd.visible_fraction >= p.border_min_visible
+                    if not (-0.5 <= hd.u <= w - 0.5 and -0.5 <= hd.v <= h - 0.5):
+                        assert hd.at_border and hd.visible_fraction < 0.5
+                        assert hd.confidence >= p.border_min_confidence
                 gsd = float(det.camera.metres_per_pixel(np.array([[319.5, 239.5]]))[0])
                 for g, vis, px, rb in zip(t.heads_vehicle, t.visible_fraction, t.heads_px,
                                           t.ball_radius_m, strict=True):

@@ -112,6 +112,42 @@ def test_balls_joined_into_one_blob_are_split() -> None:
     assert us[0] == pytest.approx(270, abs=3) and us[1] == pytest.approx(370, abs=3)
 
 
+def test_a_ball_with_its_centre_outside_the_image_is_reported_flagged() -> None:
+    """A standing head at the image border shows less of its ball than of its plant (the
+    ball leans out by parallax): a pale ball whose centre is 8 px outside the left border
+    (about 0.4 of it in the image) is reported at its true centre (u < 0) within 3 px,
+    flagged ``at_border`` with its visible share, at default settings; with
+    ``border_min_visible`` 0.5 it is not (a cut ball must then have its centre inside);
+    with ``border_min_confidence`` above any confidence it is not either."""
+    img = _disc_image([(-8, 240)], 42)
+    heads = LettuceDetector().detect(img).heads
+    assert len(heads) == 1
+    h = heads[0]
+    assert h.at_border and h.u < 0
+    assert h.u == pytest.approx(-8, abs=3) and h.v == pytest.approx(240, abs=3)
+    assert 0.3 <= h.visible_fraction < 0.5
+    for change in ({"border_min_visible": 0.5}, {"border_min_confidence": 1.0}):
+        params = dataclasses.replace(DetectorParams(), **change)
+        assert LettuceDetector(params).detect(img).heads == [], change
+
+
+def test_cut_circle_with_its_centre_outside() -> None:
+    """``border.measure_cut`` fits the circle through the visible arc of a disc whose centre
+    is outside the image (radius 30 px, centre 6 px beyond the border): centre and radius
+    within 1 px, visible share about 0.4; refused when ``min_visible`` asks for half."""
+    from lettuce_harvester.perception.border import measure_cut
+
+    mask = np.zeros((240, 320), np.uint8)
+    cv2.circle(mask, (-6, 120), 30, 255, -1)
+    cnts, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    area = float(cv2.countNonZero(mask))
+    cut = measure_cut(cnts[0], area, 320, 240, 2, None, 0.3)
+    assert cut is not None
+    assert abs(cut.u + 6) < 1.0 and abs(cut.v - 120) < 1.0 and abs(cut.r - 30) < 1.0
+    assert 0.3 < cut.visible_fraction < 0.5
+    assert measure_cut(cnts[0], area, 320, 240, 2, None, 0.5) is None
+
+
 def test_one_head_per_plant_keeps_the_larger_ball_of_a_plant() -> None:
     """Two heads' plants (radius >= ball radius / ball_fraction_max) overlap by at most
     plant_overlap_max of their radii sum: a smaller candidate nearer to a larger ball than

@@ -170,7 +170,7 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
                 fit: tuple[float, float, float] | None = None,
                 min_visible: float = 0.5) -> CutCircle | None:
     """The circle of a blob cut by the image border, or None when it is not a cut disc with at
-    least ``min_visible`` of it inside the image.
+    least ``min_visible`` of it inside the image (below 0.5 its centre is outside).
 
     ``contour``: the blob's outer contour in image px (cv2 layout, every point); ``area_px``:
     its pixel area; ``fit``: an already fitted (u, v, r) from the outline of a split part (the
@@ -188,7 +188,7 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
         if len(xs) < 12:
             return None
         rms = float(np.sqrt(np.mean((np.hypot(xs - u, ys - v) - r) ** 2)))
-    if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5) or r <= 1.0:
+    if not (math.isfinite(u) and math.isfinite(v)) or r <= 1.0:
         return None
     vis = visible_fraction(u, v, r, width, height)
     if vis < min_visible:

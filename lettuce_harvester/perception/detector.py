@@ -25,7 +25,10 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    ground for an oblique camera, ``oblique.py``), vegetation around the ball; this rejects
    weeds, stones, straw, glints and midribs. A ball cut by the image border is measured by a
    circle fitted to its visible arc (``border.py``) and reported, flagged ``at_border``,
-   when at least ``border_min_visible`` of it is in the image. A whole blob failing the
+   when at least ``border_min_visible`` of it is in the image (below half, its centre is
+   outside the image and it needs ``border_min_confidence``: a standing head's ball leans
+   out of the image by parallax, so a head half in the frame can show a third of its ball;
+   a ball-less plant cut by the border must show half of itself). A whole blob failing the
    shape checks (the lit cap of a ball shaded on one side) is replaced by the circle around
    it that best follows an image edge (the ball's outline: ``border.rim_circle``), when that
    edge is strong against the texture around it (``rim_min_contrast``), or, too elongated
@@ -371,10 +374,23 @@ class DetectorParams:
                                         "(the default; detect-fit tries 0.5-0.9)", 0.0, 1.0)
     border_margin_px: int = param(2, "balls closer than this to the image border (work-scale "
                                   "px) are cut by it (see border_min_visible)", 0, 100)
-    border_min_visible: float = param(0.5, "a ball cut by the image border is reported (flag "
+    border_min_visible: float = param(0.3, "a ball cut by the image border is reported (flag "
                                       "at_border, centre and size from a circle fitted to its "
                                       "visible arc) when at least this share of it is inside "
-                                      "the image; 1 = never", 0.5, 1.0)
+                                      "the image; below 0.5 its centre is outside and it needs "
+                                      "border_min_confidence. A head stands up: by parallax "
+                                      "its ball leans out of the image, so a head with half its "
+                                      "plant in the frame can show a third of its ball (0.3: "
+                                      "on the development worlds 13-25 % of the heads at least "
+                                      "half in the frame showed less than half their ball); "
+                                      "1 = never", 0.2, 1.0)
+    border_min_confidence: float = param(0.5, "the confidence a ball cut by the image "
+                                         "border needs when less than half of it is inside "
+                                         "(its centre outside): a standing head's ball leans "
+                                         "out of the image by parallax, so a head half in "
+                                         "the frame may show less than half its ball; leaf "
+                                         "fragments at the border make such arcs too, at "
+                                         "lower confidence", 0.0, 1.0)
     occluded_min_visible: float = param(0.7, "a ball too elongated to be one whole (a "
                                         "wrapper leaf over its edge) is measured by the circle "
                                         "through its outline and reported when at least this "
@@ -446,7 +462,8 @@ class Head:
 
     ``at_border``: the ball is cut by the image border; its centre and radius come from a
     circle fitted to the visible arc, and ``visible_fraction`` is the share of that disc
-    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole).
+    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole). Below
+    0.5 the centre (u, v) lies outside the image.
     """
 
     u: float
@@ -727,7 +744,13 @@ class LettuceDetector:
                 conf = 0.0
             if b.at_border or b.occluded:
                 conf *= math.sqrt(b.visible)  # less of the head seen, less evidence
-            if conf >= (p.occluded_min_confidence if b.occluded else p.min_confidence):
+            if b.occluded:
+                need = p.occluded_min_confidence
+            elif b.at_border and b.visible < 0.5:
+                need = max(p.min_confidence, p.border_min_confidence)
+            else:
+                need = p.min_confidence
+            if conf >= need:
                 heads.append((b.u, b.v, math.sqrt(b.area / math.pi), conf))
                 cut.append((b.at_border, b.visible))
                 if b.at_border:
@@ -1363,7 +1386,9 @@ class LettuceDetector:
             bx, by, bw, bh = box
             if bw > 0.9 * w and bh > 0.9 * h:
                 continue  # closed canopy: no blob boundary to trust
-            if any(bx <= u <= bx + bw and by <= v <= by + bh for u, v, _, _ in balls):
+            # (a ball cut by the border may have its centre outside the image: clamped in)
+            if any(bx <= min(w - 1.0, max(0.0, u)) <= bx + bw
+                   and by <= min(h - 1.0, max(0.0, v)) <= by + bh for u, v, _, _ in balls):
                 continue
             x, y, comp = self._crop(cnt, box, opened.shape, pad=0)
             for part, fit in self._split(comp, 0.6 * r_min, counts):
@@ -1372,6 +1397,8 @@ class LettuceDetector:
                                      box if whole else None)
                 if blob is None or blob.touches_border:
                     continue
+                if blob.at_border and blob.visible < 0.5:
+                    continue  # the plant itself is measured: less than half of it is seen
                 if blob.ring > 0.5:  # not outlined by soil: a leaf cluster in a canopy
                     counts["rosette_not_isolated"] = counts.get("rosette_not_isolated", 0) + 1
                     continue

@@ -55,10 +55,12 @@ def generate_test_description() -> LaunchDescription:
         PythonLaunchDescriptionSource(str(LAUNCH_FILE)),
         launch_arguments={"camera": "ideal", "actuators": "direct", "namespace": NAMESPACE,
                           "can_interface": "virtual", "can_channel": f"tf-{NAMESPACE}",
-                          # 2x, not 4x: on a loaded 2-core machine the controller fell
-                          # behind a 4x simulated clock (one head 11.7 mm); the harvest
-                          # accuracy under load is not what this test is about
-                          "use_sim_time": "true", "real_time_factor": "2.0",
+                          # 1x, as on the harvester: on a loaded 2-core machine the
+                          # controller fell behind a 4x simulated clock (one head 11.7 mm)
+                          # and, with three other test jobs running, behind a 2x one (the
+                          # same 11.7 mm, stop 20); the harvest accuracy under load is not
+                          # what this test is about
+                          "use_sim_time": "true", "real_time_factor": "1.0",
                           "harvest_log_file": str(LOG_FILE), "rviz": "false"}.items())
     return LaunchDescription([sim, launch_testing.actions.ReadyToTest()])
 
@@ -94,7 +96,7 @@ class TestTfAndHarvestLog(unittest.TestCase):
             self.assertLessEqual(delay, 1.0)
             tf = buffer.lookup_transform("odom", "camera_optical_frame", Time())
             self.assertAlmostEqual(tf.transform.translation.z, 1.0, places=3)  # 1 m up
-            # the harvest log fills as the vehicle drives (paper row at 2x: a head per ~2.6 s)
+            # the harvest log fills as the vehicle drives (paper row at 1x: a head per ~5.2 s)
             lines: list[dict] = []
             deadline = time.monotonic() + 90.0
             while time.monotonic() < deadline and len(lines) < 3:

@@ -49,7 +49,7 @@ camera_node:
       weak_ball_core_share: 0.0  # less of its disc found by the ball score: must lie inside its plant; 0 = off; try 0.7 with the above
       border_margin_px: 2
       border_min_visible: 0.3   # of the ball; a head half in the frame may show a third of its ball (parallax)
-      border_min_confidence: 0.5   # a cut ball less than half inside (its centre outside) needs this
+      border_min_confidence: 0.5   # a cut ball less than half inside (its centre may be outside) needs this
       occluded_min_visible: 0.7
       occluded_min_confidence: 0.6
       rim_min_contrast: 1.0

@@ -91,6 +91,20 @@ def test_horizon_pixels_are_nan() -> None:
     assert np.isnan(g[0]).all() and np.isfinite(g[1]).all()
 
 
+def test_pixels_past_the_distortion_models_reach_are_nan() -> None:
+    """Strong barrel distortion (k1 = -0.34) stops being invertible not far past the image
+    corner: a pixel whose undistortion does not converge has no ray (NaN ground point), not
+    a finite wrong one; the image's own corner still round-trips within 0.01 px. (Cut balls
+    may be reported with their centre outside the image.)"""
+    cam = CameraModel(intrinsics=CameraIntrinsics(k1=-0.34))
+    corner = np.array([[0.0, 0.0]])
+    g = cam.pixel_to_ground(corner)
+    assert np.isfinite(g).all()
+    assert np.abs(cam.ground_to_pixel(g) - corner).max() < 0.01
+    far = np.array([[-60.0, -60.0]])
+    assert np.isnan(cam.pixel_to_ground(far)).all()
+
+
 def test_scaled_intrinsics_project_the_same_point() -> None:
     """A 2x resized image sees a ground point at 2x the pixel coordinates (pixel edges)."""
     cam = CameraModel()

@@ -129,6 +129,27 @@ def test_a_ball_with_its_centre_outside_the_image_is_reported_flagged() -> None:
     for change in ({"border_min_visible": 0.5}, {"border_min_confidence": 1.0}):
         params = dataclasses.replace(DetectorParams(), **change)
         assert LettuceDetector(params).detect(img).heads == [], change
+    # the gate is for balls less than half inside only: one 0.65 inside and a whole one pass
+    strict = LettuceDetector(dataclasses.replace(DetectorParams(), border_min_confidence=1.0))
+    for centre, cut in (((10, 240), True), ((320, 240), False)):
+        got = strict.detect(_disc_image([centre], 42)).heads
+        assert len(got) == 1 and got[0].at_border == cut, centre
+        assert got[0].u == pytest.approx(centre[0], abs=3)
+
+
+def test_a_plant_whose_ball_centre_is_outside_is_not_reported_twice() -> None:
+    """A plant on soil at the left border (leaf disc of 100 px radius centred 60 px inside)
+    whose ball's centre is 8 px outside: one head, the ball, flagged at_border; the ball-less
+    rosette fallback sees that the plant holds a ball although its centre lies outside the
+    image, and does not add a second head at the plant's centre."""
+    img = np.full((480, 640, 3), (60, 85, 115), np.uint8)  # soil, BGR
+    rng = np.random.default_rng(2)
+    img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+    cv2.circle(img, (60, 240), 100, (40, 120, 50), -1, cv2.LINE_AA)  # the plant's leaves
+    cv2.circle(img, (-8, 240), 42, (120, 212, 180), -1, cv2.LINE_AA)  # its ball
+    heads = LettuceDetector().detect(img).heads
+    assert len(heads) == 1, [(round(h.u), round(h.v)) for h in heads]
+    assert heads[0].at_border and heads[0].u == pytest.approx(-8, abs=3)
 
 
 def test_cut_circle_with_its_centre_outside() -> None:

@@ -178,10 +178,16 @@ def debug_overlay(image_bgr: np.ndarray, heads: list[Any]) -> np.ndarray:
     import cv2
 
     out = np.ascontiguousarray(image_bgr).copy()
+    hh, ww = out.shape[:2]
     for hd in heads:
         c = (round(hd.u), round(hd.v))
-        cv2.drawMarker(out, c, (0, 0, 255), cv2.MARKER_CROSS, 20, 2)
-        cv2.putText(out, f"{hd.confidence:.2f}", (c[0] + 8, c[1] - 8),
+        if np.isfinite(hd.radius_px) and hd.radius_px > 0:
+            cv2.circle(out, c, max(3, round(hd.radius_px)), (255, 0, 255), 1, cv2.LINE_AA)
+        # a cut ball's centre may lie outside the image: marker and text kept inside it
+        inside = (min(ww - 1, max(0, c[0])), min(hh - 1, max(0, c[1])))
+        cv2.drawMarker(out, inside, (0, 0, 255), cv2.MARKER_CROSS, 20, 2)
+        cv2.putText(out, f"{hd.confidence:.2f}",
+                    (min(max(0, inside[0] + 8), max(0, ww - 40)), max(14, inside[1] - 8)),
                     cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1)
     return out
 

@@ -513,9 +513,9 @@ def heads_to_point_cloud(factory: MessageFactory, heads: Iterable[Any], t: Stamp
     (``lettuce/heads``): one point per head, in the order of ``lettuce/detections``. x, y:
     the head centre on the ground in REP-103 base_link (m; z = 0); radius: head-ball radius
     (m); confidence 0-1; visible_fraction: share of the ball inside the image; u, v: pixel
-    centre in the input image (outside it when visible_fraction < 0.5); at_border: 1 when
-    the ball is cut by the image border (its centre and size from the circle through its
-    visible arc). x, y, radius are NaN without a
+    centre in the input image (may lie outside it, only when visible_fraction < 0.5);
+    at_border: 1 when the ball is cut by the image border (its centre and size from the
+    circle through its visible arc). x, y, radius are NaN without a
     calibration (pixel-only mode). An unorganised cloud (height 1), dense only when every x
     is finite.
     """

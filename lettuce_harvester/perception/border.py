@@ -3,9 +3,10 @@
 A ball cut by the border shows a round arc and a straight segment along the border. The
 segment is where the image ends, not where the ball does, so the circle is fitted to the arc
 only; its centre and radius are then the ball's, and the share of that disc inside the image
-tells how much of the head is seen. A head is reported when at least half of it is visible
-(``min_visible``): with a straight border, that also puts the fitted centre inside the frame
-(the rule at a corner is checked explicitly), so no head is ever placed outside the image.
+tells how much of the head is seen. A ball is measured when at least ``min_visible`` of it is
+in the image; below half, its fitted centre may lie outside the image (a standing head's ball
+leans out of the frame by parallax), and the caller (the detector) decides what such a ball
+needs to be reported.
 
 All coordinates here are pixels of the image the mask belongs to (the detector's work scale).
 """
@@ -170,7 +171,8 @@ def measure_cut(contour: np.ndarray, area_px: float, width: int, height: int, ma
                 fit: tuple[float, float, float] | None = None,
                 min_visible: float = 0.5) -> CutCircle | None:
     """The circle of a blob cut by the image border, or None when it is not a cut disc with at
-    least ``min_visible`` of it inside the image (below 0.5 its centre is outside).
+    least ``min_visible`` of it inside the image (its centre may then lie outside the image,
+    only when less than half is inside).
 
     ``contour``: the blob's outer contour in image px (cv2 layout, every point); ``area_px``:
     its pixel area; ``fit``: an already fitted (u, v, r) from the outline of a split part (the

@@ -189,6 +189,12 @@ class CameraModel:
         yd = (p[:, 1] - k.cy) / k.fy
         if k.has_distortion:
             xn, yn = _undistort(xd, yd, k.distortion)
+            # where the fixed-point inversion did not converge (far out, strong barrel
+            # distortion) the ray is unknown: NaN, not a finite wrong one (1e-4 normalised
+            # units: ~0.06 px at fx 630)
+            rx, ry = _distort(xn, yn, k.distortion)
+            bad = ~(np.hypot(rx - xd, ry - yd) <= 1e-4)
+            xn, yn = np.where(bad, np.nan, xn), np.where(bad, np.nan, yn)
         else:
             xn, yn = xd, yd
         rays_cam = np.column_stack((xn, yn, np.ones_like(xn)))

@@ -25,8 +25,8 @@ Pipeline (on a copy downscaled to ``work_width_px``, INTER_AREA, to keep it with
    ground for an oblique camera, ``oblique.py``), vegetation around the ball; this rejects
    weeds, stones, straw, glints and midribs. A ball cut by the image border is measured by a
    circle fitted to its visible arc (``border.py``) and reported, flagged ``at_border``,
-   when at least ``border_min_visible`` of it is in the image (below half, its centre is
-   outside the image and it needs ``border_min_confidence``: a standing head's ball leans
+   when at least ``border_min_visible`` of it is in the image (below half, when its centre
+   may lie outside the image, it needs ``border_min_confidence``: a standing head's ball leans
    out of the image by parallax, so a head half in the frame can show a third of its ball;
    a ball-less plant cut by the border must show half of itself). A whole blob failing the
    shape checks (the lit cap of a ball shaded on one side) is replaced by the circle around
@@ -377,20 +377,21 @@ class DetectorParams:
     border_min_visible: float = param(0.3, "a ball cut by the image border is reported (flag "
                                       "at_border, centre and size from a circle fitted to its "
                                       "visible arc) when at least this share of it is inside "
-                                      "the image; below 0.5 its centre is outside and it needs "
-                                      "border_min_confidence. A head stands up: by parallax "
-                                      "its ball leans out of the image, so a head with half its "
-                                      "plant in the frame can show a third of its ball (0.3: "
-                                      "on the development worlds 13-25 % of the heads at least "
-                                      "half in the frame showed less than half their ball); "
-                                      "1 = never", 0.2, 1.0)
+                                      "the image; below 0.5 (its centre may then be outside) "
+                                      "it needs border_min_confidence. A head stands up: by "
+                                      "parallax its ball leans out of the image, so a head "
+                                      "with half its plant in the frame can show a third of "
+                                      "its ball (0.3: on the development worlds 13-25 % of "
+                                      "the heads at least half in the frame showed less than "
+                                      "half their ball); 1 = never", 0.2, 1.0)
     border_min_confidence: float = param(0.5, "the confidence a ball cut by the image "
                                          "border needs when less than half of it is inside "
-                                         "(its centre outside): a standing head's ball leans "
-                                         "out of the image by parallax, so a head half in "
-                                         "the frame may show less than half its ball; leaf "
+                                         "(its centre may be outside): a standing head's ball "
+                                         "leans out of the image by parallax, so a head half "
+                                         "in the frame may show less than half its ball; leaf "
                                          "fragments at the border make such arcs too, at "
-                                         "lower confidence", 0.0, 1.0)
+                                         "lower confidence; the larger of this and "
+                                         "min_confidence applies", 0.0, 1.0)
     occluded_min_visible: float = param(0.7, "a ball too elongated to be one whole (a "
                                         "wrapper leaf over its edge) is measured by the circle "
                                         "through its outline and reported when at least this "
@@ -462,8 +463,8 @@ class Head:
 
     ``at_border``: the ball is cut by the image border; its centre and radius come from a
     circle fitted to the visible arc, and ``visible_fraction`` is the share of that disc
-    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole). Below
-    0.5 the centre (u, v) lies outside the image.
+    inside the image (>= ``detector.border_min_visible``; 1 for heads seen whole). (u, v)
+    may lie outside the image, only when ``visible_fraction`` < 0.5.
     """
 
     u: float

@@ -125,16 +125,22 @@ def overlay(image: np.ndarray, result: DetectionResult) -> np.ndarray:
     """A copy of ``image`` with each head's ball circle, centre and label (ground position
     in m, or pixel position when there is no calibration) drawn on it."""
     out = image.copy()
-    scale = max(1, round(image.shape[1] / 640))
+    hh, ww = image.shape[:2]
+    scale = max(1, round(ww / 640))
+    font, size = cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale
     for h in result.heads:
         r_px = max(3, round(h.radius_px)) if np.isfinite(h.radius_px) else 10
         c = (round(h.u), round(h.v))
         cv2.circle(out, c, r_px, (255, 0, 255), 2 * scale, cv2.LINE_AA)
-        cv2.drawMarker(out, c, (0, 0, 255), cv2.MARKER_CROSS, 12 * scale, 2 * scale)
+        # a cut ball's centre may lie outside the image: marker and label kept inside it
+        inside = (min(ww - 1, max(0, c[0])), min(hh - 1, max(0, c[1])))
+        cv2.drawMarker(out, inside, (0, 0, 255), cv2.MARKER_CROSS, 12 * scale, 2 * scale)
         where = (f"{h.x:+.3f},{h.y:.3f} m" if np.isfinite(h.x) else f"{h.u:.0f},{h.v:.0f} px")
         label = f"{where}  {h.confidence:.2f}"
-        cv2.putText(out, label, (c[0] + r_px // 2, c[1] - r_px // 2), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.45 * scale, (255, 255, 255), scale, cv2.LINE_AA)
+        (tw, th), base = cv2.getTextSize(label, font, size, scale)
+        at = (min(max(0, inside[0] + r_px // 2), max(0, ww - tw)),
+              min(max(th, inside[1] - r_px // 2), max(th, hh - base)))
+        cv2.putText(out, label, at, font, size, (255, 255, 255), scale, cv2.LINE_AA)
     return out
 
 

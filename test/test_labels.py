@@ -144,3 +144,15 @@ def test_scores_on_a_hand_built_case() -> None:
     # ... unless --match-radius-px widens it
     assert score_image("x.png", np.array([[200.0, 111.0]]), labels[1:2], 10.0,
                        match_radius_px=12.0).matched == 1
+
+
+def test_a_detection_centred_outside_the_photo_counts_neither_way() -> None:
+    """A point label lies in the photo, so a detected head whose centre is outside it (a
+    ball cut by the border, reported down to border_min_visible) cannot be labelled: given
+    the image size it is neither a match nor a false detection; one outside that matches a
+    label (within its radius) still counts, and one inside that matches none is false."""
+    labels = [LabelPoint(5.0, 100.0, 40.0)]
+    det = np.array([[-6.0, 100.0], [-8.0, 300.0], [320.0, 240.0]])  # match, outside, inside
+    s = score_image("x.png", det, labels, 10.0, size=(640, 480))
+    assert (s.labelled, s.detected, s.matched) == (1, 2, 1)
+    assert score_image("x.png", det, labels, 10.0).detected == 3  # without the size: all

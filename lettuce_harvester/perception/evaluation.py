@@ -121,9 +121,14 @@ def match(detections: np.ndarray, labels: np.ndarray, radii: np.ndarray
 
 def score_image(image: str, detections_uv: np.ndarray, labels: Sequence[LabelPoint],
                 default_radius_px: float, match_radius_px: float | None = None,
-                camera: Any = None, plane_z: float = 0.0) -> ImageScore:
+                camera: Any = None, plane_z: float = 0.0,
+                size: tuple[int, int] | None = None) -> ImageScore:
     """Score one image's detections (pixel centres (n, 2)) against its labels; ``camera`` (a
-    CameraModel for this image's size) adds the ground error in mm."""
+    CameraModel for this image's size) adds the ground error in mm. With the image's
+    ``size`` (width, height px), a detection whose centre lies outside the image and that
+    matches no label counts neither way: a head cut by the border with its centre outside
+    (the detector reports those down to ``border_min_visible``) cannot be labelled by a
+    point in the photo."""
     g = np.array([[p.u, p.v] for p in labels], dtype=float).reshape(-1, 2)
     if match_radius_px is not None:
         radii = np.full(len(g), float(match_radius_px))
@@ -143,7 +148,14 @@ def score_image(image: str, detections_uv: np.ndarray, labels: Sequence[LabelPoi
             err_mm = ()
     radius = float(match_radius_px) if match_radius_px is not None else float(
         np.median(radii)) if len(radii) else float(default_radius_px)
-    return ImageScore(image, len(g), len(d), len(pairs), err_px, err_mm, radius)
+    detected = len(d)
+    if size is not None and len(d):
+        w, h = size
+        outside = ~((d[:, 0] >= -0.5) & (d[:, 0] <= w - 0.5)
+                    & (d[:, 1] >= -0.5) & (d[:, 1] <= h - 0.5))
+        matched_d = {i for i, _, _ in pairs}
+        detected -= sum(1 for i in np.flatnonzero(outside) if int(i) not in matched_d)
+    return ImageScore(image, len(g), detected, len(pairs), err_px, err_mm, radius)
 
 
 def _stats(values: Sequence[float] | None) -> dict[str, float | None]:

@@ -66,7 +66,8 @@ def evaluate(samples: Sequence[Sample], params: DetectorParams,
         result = det.detect(s.image, "bgr8")
         uv = np.array([[h.u, h.v] for h in result.heads], dtype=float).reshape(-1, 2)
         scores.append(score_image(s.name, uv, s.labels, 0.25 * s.setup.nominal_head_px(),
-                                  match_radius_px, s.setup.camera, params.head_height_m))
+                                  match_radius_px, s.setup.camera, params.head_height_m,
+                                  (s.setup.width, s.setup.height)))
     return Summary(scores)
 
 

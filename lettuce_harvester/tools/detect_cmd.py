@@ -302,7 +302,8 @@ def _evaluate(args: argparse.Namespace, labels: Any,
             continue
         uv = np.array([[h.u, h.v] for h in result.heads], dtype=float).reshape(-1, 2)
         scores.append(score_image(record["image"], uv, pts, 0.25 * st.nominal_head_px(),
-                                  args.match_radius_px, st.camera, plane_z))
+                                  args.match_radius_px, st.camera, plane_z,
+                                  (st.width, st.height)))
     summary = Summary(scores)
     if missing:
         print(f"detect: --eval: {len(missing)} image(s) not in {args.eval}, not scored: "

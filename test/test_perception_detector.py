@@ -24,7 +24,13 @@ from lettuce_harvester.perception.detector import (
     one_head_per_plant,
     one_stage_per_plant,
 )
-from lettuce_harvester.perception.segmentation import excess_green, to_uint8, vegetation_mask
+from lettuce_harvester.perception.segmentation import (
+    MAX_SEEDED_COMPONENTS,
+    components_at,
+    excess_green,
+    to_uint8,
+    vegetation_mask,
+)
 from lettuce_harvester.sim.camera_render import RenderConditions, RenderedFrame, SceneRenderer
 from lettuce_harvester.sim.field import Field
 
@@ -408,6 +414,49 @@ def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
     u, v, r, conf = centres[0]
     assert np.hypot(u - 190, v - 190) <= 0.5 and conf >= 0.45
     assert r == pytest.approx(30 * 0.5 * (0.33 + 0.7), rel=0.05)
+
+
+def test_components_at_points_equal_opencvs_labelling() -> None:
+    """The flood-filled components at given points (the plant rules' stand-in for labelling
+    the whole mask) have OpenCV's 8-connected labelling's bounding boxes, areas, centroids
+    and pixels, on random blob masks; a point off the mask or outside the image (clamped)
+    gets the label of the pixel it is clamped to, 0 for background."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(60):
+        noise = cv2.GaussianBlur(rng.random((60, 80)).astype(np.float32), (0, 0),
+                                 float(rng.uniform(1.0, 4.0)))
+        mask = np.where(noise > rng.uniform(0.45, 0.6), np.uint8(255), np.uint8(0))
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        points = [(float(rng.uniform(-5, 85)), float(rng.uniform(-5, 65))) for _ in range(30)]
+        got = components_at(mask, points)
+        seen: dict[int, int] = {}
+        for (u, v), lab in zip(points, got.labels, strict=True):
+            want = labels[min(59, max(0, round(v))), min(79, max(0, round(u)))]
+            assert (want == 0) == (lab == 0)
+            if want == 0:
+                continue
+            assert seen.setdefault(int(want), lab) == lab  # one label per component
+            np.testing.assert_array_equal(got.stats[lab], stats[want])
+            np.testing.assert_allclose(got.centroids[lab], centroids[want], rtol=0, atol=1e-9)
+            x, y, w, h, _ = stats[want]
+            np.testing.assert_array_equal(got.crop(lab),
+                                          (labels[y:y + h, x:x + w] == want).astype(np.uint8))
+            checked += 1
+    assert checked > 500
+    # more components than the flood mask tells apart: the same answer by labelling
+    many = np.zeros((3, 4 * MAX_SEEDED_COMPONENTS), np.uint8)
+    many[1, ::2] = 255  # isolated pixels: one component each
+    many[0:3, 100:103] = 255  # and one 3 x 3 block
+    points = [(float(x), 1.0) for x in range(0, many.shape[1], 2)] + [(-1.0, -1.0), (1.0, 2.0)]
+    got = components_at(many, points)
+    assert got.labels[:3] == [1, 2, 3] and got.labels[-2:] == [0, 0]
+    block = got.labels[50]
+    assert got.labels[51] == block and got.stats[block].tolist() == [100, 0, 3, 3, 9]
+    assert got.centroids[block].tolist() == [101.0, 1.0]
+    np.testing.assert_array_equal(got.crop(block), np.ones((3, 3), np.uint8))
+    # 510 pixels, two of them in the block: 509 components
+    assert len(set(got.labels)) - 1 == len(got.stats) - 1 == 2 * MAX_SEEDED_COMPONENTS - 1
 
 
 def test_weeds_only_frame_has_no_heads() -> None:

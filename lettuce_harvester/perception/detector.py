@@ -97,6 +97,7 @@ from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_peri
 from .pixel_scale import PixelScale
 from .segmentation import (
     Planes,
+    components_at,
     disc_share,
     disk,
     excess_green,
@@ -245,21 +246,12 @@ def moment_elongation(m: Mapping[str, float]) -> float:
     return math.sqrt(lam1 / lam2) if lam2 > 1e-9 else float("inf")
 
 
-def _label_at(labels: np.ndarray, u: float, v: float) -> int:
-    """The connected-component label at work-scale pixel (u, v), clamped into the image."""
-    h, w = labels.shape
-    return int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
-
-
-def _component(labels: np.ndarray, stats: np.ndarray, lab: int) -> tuple[np.ndarray, float]:
-    """Component ``lab`` of a ``cv2.connectedComponentsWithStats`` labelling: its uint8 mask
-    cropped to its bounding box, and its solidity (area / convex-hull area, at most 1; 0 for
-    a degenerate hull)."""
-    x, y, bw, bh, area = (int(a) for a in stats[lab])
-    blob = (labels[y:y + bh, x:x + bw] == lab).astype(np.uint8)
+def _solidity(blob: np.ndarray, area: float) -> float:
+    """Solidity of a component (uint8 mask cropped to it, ``area`` px): area / convex-hull
+    area, at most 1; 0 for a degenerate hull."""
     contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull = cv2.contourArea(cv2.convexHull(max(contours, key=cv2.contourArea)))
-    return blob, (min(1.0, area / hull) if hull > 0 else 0.0)
+    return min(1.0, area / hull) if hull > 0 else 0.0
 
 
 def one_head_per_plant(balls: list[tuple[float, float, float]], ball_fraction_max: float,
@@ -1281,17 +1273,18 @@ class LettuceDetector:
         is the head of a second plant touching the first without a waist. Indices (ascending)
         of the heads kept; work-scale px."""
         p = self.params
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(veg, connectivity=8)
+        comps = components_at(veg, [(u, v) for u, v, _, _ in heads])
+        stats = comps.stats
         groups: dict[int, list[int]] = {}
-        for k, (u, v, _, _) in enumerate(heads):
-            groups.setdefault(_label_at(labels, u, v), []).append(k)
+        for k, lab in enumerate(comps.labels):
+            groups.setdefault(lab, []).append(k)
         plant_r_max = 0.5 * p.head_diameter_max_m / gsd
         plant_area_max = math.pi * plant_r_max ** 2 * 1.2
         drop: set[int] = set()
         for lab, members in groups.items():
             if lab == 0 or len(members) < 2 or stats[lab, cv2.CC_STAT_AREA] > plant_area_max:
                 continue
-            _, solidity = _component(labels, stats, lab)
+            solidity = _solidity(comps.crop(lab), float(stats[lab, cv2.CC_STAT_AREA]))
             if solidity <= 0.0 or solidity < p.min_solidity:
                 continue  # a waist: two plants touching
             # largest first, each kept ball claims its largest plant (radius / fraction_min):
@@ -1323,12 +1316,12 @@ class LettuceDetector:
         centroid (u, v, ball radius px, confidence ``0.5 x solidity``, the rosette
         fallback's); work-scale px."""
         p = self.params
-        filled = fill_holes(veg)
-        _, labels, stats, centroids = cv2.connectedComponentsWithStats(filled, connectivity=8)
+        comps = components_at(fill_holes(veg), [(u, v) for u, v, _, _ in heads])
+        stats, centroids = comps.stats, comps.centroids
         h, w = veg.shape
         margin = p.border_margin_px
         solidity: dict[int, float] = {}
-        head_labels = [_label_at(labels, u, v) for u, v, _, _ in heads]
+        head_labels = comps.labels
         judged = sorted(set(head_labels) - {0})
         # metres per work px at each plant's centroid (one call for all)
         gsd_at = dict(zip(judged, (float(g) for g in self._local_gsd(
@@ -1341,7 +1334,8 @@ class LettuceDetector:
                 return False
             if area > 1.2 * math.pi * (0.5 * p.head_diameter_max_m / gsd_at[lab]) ** 2:
                 return False
-            blob, solidity[lab] = _component(labels, stats, lab)
+            blob = comps.crop(lab)
+            solidity[lab] = _solidity(blob, area)
             return (solidity[lab] >= PLANT_SOLIDITY_MIN and moment_elongation(
                 cv2.moments(blob, binaryImage=True)) <= p.max_elongation)
 

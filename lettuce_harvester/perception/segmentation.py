@@ -8,6 +8,7 @@ clipped to its range *before* any cast to uint8. Images are BGR uint8 (OpenCV or
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import cached_property
 
 import cv2
@@ -149,6 +150,83 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 255)
     holes = cv2.bitwise_not(flood)[1:-1, 1:-1]
     return cv2.bitwise_or(mask, holes)
+
+
+@dataclass(frozen=True)
+class Components:
+    """The connected components (8-connected) of a mask that hold given points, found by
+    flood fills from those points rather than by labelling the whole image (OpenCV's
+    ``connectedComponentsWithStats`` costs about 0.6 ms on a 320 x 240 mask; a fill costs
+    what its component's size does). ``labels[k]``: the component of point k, 0 when the
+    point is not on the mask, else 1, 2, ... in order of first appearance;
+    ``stats[lab]``: x, y, width, height, area (px) as OpenCV's ``CC_STAT_*`` columns, row 0
+    unused; ``centroids[lab]``: (u, v) px; ``filled``: a (h + 2, w + 2) label image,
+    ``lab`` on a component's pixels, offset by one pixel."""
+
+    labels: list[int]
+    stats: np.ndarray
+    centroids: np.ndarray
+    filled: np.ndarray
+
+    def crop(self, lab: int) -> np.ndarray:
+        """Component ``lab`` as a uint8 0/1 mask cropped to its bounding box."""
+        x, y, w, h = (int(a) for a in self.stats[lab, :4])
+        return (self.filled[y + 1:y + 1 + h, x + 1:x + 1 + w] == lab).view(np.uint8)
+
+
+MAX_SEEDED_COMPONENTS = 255
+"""``components_at`` fills at most this many components (its flood mask is uint8); beyond,
+it labels the whole mask instead."""
+
+
+def components_at(mask: np.ndarray, points: list[tuple[float, float]]) -> Components:
+    """The 8-connected components of the uint8 0/255 ``mask`` at ``points`` ((u, v) px, rounded and
+    clamped into the image): see ``Components``. Points on more than
+    ``MAX_SEEDED_COMPONENTS`` components: the same, from labelling the whole mask."""
+    h, w = mask.shape
+    filled = np.zeros((h + 2, w + 2), np.uint8)
+    labels: list[int] = []
+    rows: list[tuple[int, int, int, int, int]] = [(0, 0, 0, 0, 0)]
+    cents: list[tuple[float, float]] = [(math.nan, math.nan)]
+    for u, v in points:
+        x, y = min(w - 1, max(0, round(u))), min(h - 1, max(0, round(v)))
+        if not mask[y, x]:
+            labels.append(0)
+            continue
+        lab = int(filled[y + 1, x + 1])
+        if lab == 0:
+            lab = len(rows)
+            if lab > MAX_SEEDED_COMPONENTS:
+                return _components_by_labelling(mask, points)
+            area, _, _, (bx, by, bw, bh) = cv2.floodFill(
+                mask, filled, (x, y), 0, 0, 0, 8 | cv2.FLOODFILL_MASK_ONLY | (lab << 8)
+                | cv2.FLOODFILL_FIXED_RANGE)
+            m = cv2.moments((filled[by + 1:by + 1 + bh, bx + 1:bx + 1 + bw] == lab)
+                            .view(np.uint8), binaryImage=True)
+            rows.append((bx, by, bw, bh, int(area)))
+            cents.append((bx + m["m10"] / m["m00"], by + m["m01"] / m["m00"]))
+        labels.append(lab)
+    return Components(labels, np.array(rows, np.int64), np.array(cents, np.float64), filled)
+
+
+def _components_by_labelling(mask: np.ndarray, points: list[tuple[float, float]]
+                             ) -> Components:
+    """``components_at`` from OpenCV's labelling of the whole mask (any number of them)."""
+    h, w = mask.shape
+    _, image, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    found = [int(image[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+             for u, v in points]
+    order = list(dict.fromkeys(lab for lab in found if lab))  # first appearance
+    number = {lab: k + 1 for k, lab in enumerate(order)}
+    lut = np.zeros(len(stats), np.int32)
+    lut[order] = np.arange(1, len(order) + 1, dtype=np.int32)
+    filled = np.zeros((h + 2, w + 2), np.int32)
+    filled[1:-1, 1:-1] = lut[image]
+    rows = np.zeros((len(order) + 1, stats.shape[1]), np.int64)
+    rows[1:] = stats[order]
+    cents = np.full((len(order) + 1, 2), np.nan)
+    cents[1:] = centroids[order]
+    return Components([number.get(lab, 0) for lab in found], rows, cents, filled)
 
 
 def disc_share(mask: np.ndarray, u: float, v: float, r: float) -> float:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from pathlib import Path
 
 import cv2
@@ -15,6 +16,7 @@ import yaml
 
 from lettuce_harvester.control.geometry import CameraWindow, Pose, VehicleGeometry
 from lettuce_harvester.params import ParamError, config_dir, to_flat
+from lettuce_harvester.perception import border
 from lettuce_harvester.perception.camera_model import CameraModel
 from lettuce_harvester.perception.detector import (
     DetectorParams,
@@ -252,6 +254,43 @@ def test_shaded_ball_is_found_by_its_outline_edge() -> None:
     # rim_min_contrast = 0 switches the search off
     off = dataclasses.replace(DetectorParams(), rim_min_contrast=0.0)
     assert LettuceDetector(off).detect(_shaded_ball(ring=True)).heads == []
+
+
+def _lit_caps_found(steps: int, monkeypatch: pytest.MonkeyPatch) -> int:
+    """How many of 40 seeded lit caps (the top 15-45 % of a ball of r = 20-30 px inside a
+    dark groove, on leaf texture; work-scale px) ``border.rim_circle`` turns into the ball's
+    circle (centre within 3 px, radius within 3 px) with ``steps`` coarse grid steps."""
+    monkeypatch.setattr(border, "RIM_GRID_STEPS", steps)
+    rng = np.random.default_rng(0)
+    found = 0
+    for _ in range(40):
+        noise = cv2.GaussianBlur(rng.normal(0, 25, (160, 160)).astype(np.float32), (0, 0), 1.0)
+        gray = np.clip(120 + noise, 0, 255).astype(np.uint8)
+        r = float(rng.uniform(20, 30))
+        cv2.circle(gray, (80, 80), round(r), 140, -1)
+        cv2.circle(gray, (80, 80), round(r) + 2, 40, 3)
+        cap = np.zeros_like(gray)
+        cv2.circle(cap, (80, 80), round(r) - 1, 255, -1)
+        cap[round(80 - r + 2 * r * (1 - rng.uniform(0.15, 0.45)) * 0.999):] = 0
+        contours, _ = cv2.findContours(cap, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        outline = max(contours, key=cv2.contourArea)
+        m = cv2.moments(outline)
+        got = border.rim_circle(gray, outline, m["m10"] / m["m00"], m["m01"] / m["m00"],
+                                math.sqrt(m["m00"] / math.pi), 35.0, 1.5)
+        found += (got is not None and math.hypot(got.u - 80, got.v - 80) < 3
+                  and abs(got.r - r) < 3)
+    return found
+
+
+def test_rim_search_starts_from_a_grid_fine_enough_for_small_caps(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A lit cap showing a small part of its ball lies far from the ball's centre: the rim
+    search's coarse grid (``border.RIM_GRID_STEPS`` = 4 steps each way) finds the ball's
+    groove from more of them than a grid of two steps did (27 vs 19 of 40)."""
+    assert border.RIM_GRID_STEPS == 4
+    fine = _lit_caps_found(4, monkeypatch)
+    assert fine >= 25
+    assert fine - _lit_caps_found(2, monkeypatch) >= 5
 
 
 def _pale_inner_leaves(seed: int) -> tuple[np.ndarray, list[tuple[int, int]]]:

@@ -286,6 +286,10 @@ _RIM_SIN = np.sin(np.linspace(0.0, 2 * np.pi, _RIM_N, endpoint=False))
 RIM_SHIFT = 1.0
 """A rim circle's centre is at most this many blob radii from the blob's centroid (a lit cap
 lies on one side of its ball)."""
+RIM_GRID_STEPS = 4
+"""The rim search's coarse grid has this many centre steps each way (of RIM_SHIFT r0 / this):
+at r0 / 2 steps (two) it settled on the wrong circle of shaded balls whose edge it finds
+from a finer start (development worlds: 11 heads more, 11 false detections fewer)."""
 RIM_MIN_COVERAGE = 0.55
 """A rim circle must have edge support (a radial gradient stronger than the surroundings'
 mean gradient magnitude, the edge within 45 degrees of the circle's tangent) on at least
@@ -320,8 +324,9 @@ def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: 
     the centroid, radius in [r0, r_max], holding the blob (95 % of its outline within
     r + 1 px), are scored by the mean radial gradient magnitude |g . n| at 48 points (the lit
     side darkens outwards into the groove, the shaded side may brighten onto lit leaves);
-    coarse grid (r0 / 2 centre steps, 8 radii), then three halvings around the best. Returns
-    the best circle with coverage >= RIM_MIN_COVERAGE, or None. Deterministic.
+    coarse grid (RIM_GRID_STEPS centre steps each way, 8 radii), then three halvings around
+    the best. Returns the best circle with coverage >= RIM_MIN_COVERAGE, or None.
+    Deterministic.
     """
     h, w = gray.shape
     if r_max <= r0 or r0 < 2.0:
@@ -366,10 +371,10 @@ def rim_circle(gray: np.ndarray, outline: np.ndarray, u0: float, v0: float, r0: 
         holds = (dist <= r[:, None] + 1.0).mean(axis=1) >= 0.95
         return contrast, coverage, holds
 
-    step_c = 0.5 * r0
+    step_c = RIM_SHIFT * r0 / RIM_GRID_STEPS
     n_r = 8
     step_r = (r_max - r0) / (n_r - 1)
-    off = np.arange(-2, 3) * step_c
+    off = np.arange(-RIM_GRID_STEPS, RIM_GRID_STEPS + 1) * step_c
     cu, cv_, rr = np.meshgrid(u0 + off, v0 + off, r0 + np.arange(n_r) * step_r, indexing="ij")
     cu, cv_, rr = cu.ravel(), cv_.ravel(), rr.ravel()
     keep = np.hypot(cu - u0, cv_ - v0) <= RIM_SHIFT * r0 + 1e-9

@@ -498,6 +498,22 @@ def test_components_at_points_equal_opencvs_labelling() -> None:
     assert len(set(got.labels)) - 1 == len(got.stats) - 1 == 2 * MAX_SEEDED_COMPONENTS - 1
 
 
+def test_fill_border_holes_fills_small_regions_cut_by_the_border_only() -> None:
+    """A background region that reaches the image border and is at most ``max_area_px`` is
+    filled (a pale ball whose leaves are cut by the border); a larger one (soil along the
+    edge) and an enclosed hole (``fill_holes``' job) are left; the mask's pixels stay."""
+    mask = np.full((120, 160), 255, np.uint8)
+    mask[0:20, 60:80] = 0  # 400 px at the top edge: filled
+    mask[40:120, 0:40] = 0  # 3200 px along the left edge: too large
+    mask[60:70, 100:110] = 0  # enclosed: left
+    out = border.fill_border_holes(mask, 2000.0)
+    assert out[0:20, 60:80].min() == 255
+    assert out[40:120, 0:40].max() == 0
+    assert out[60:70, 100:110].max() == 0
+    assert (out[mask > 0] == 255).all()
+    np.testing.assert_array_equal(border.fill_border_holes(mask, 100.0), mask)
+
+
 def test_weeds_only_frame_has_no_heads() -> None:
     """A frame with weeds, stones and straw but no lettuce reports nothing."""
     fld = Field(lettuce=np.array([[0.0, 5.0]]),

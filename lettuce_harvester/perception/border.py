@@ -258,22 +258,18 @@ def fill_border_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
     which is not soil, so a ball-sized region is taken as a hole there too.
     """
     h, w = mask.shape
-    # at half resolution: a ball-sized region is still tens of pixels, and it is 4x cheaper
+    # at half resolution: a ball-sized region is still tens of pixels, and it is 4x cheaper;
+    # labels only (OpenCV's per-component statistics cost more than the labelling itself)
     half = cv2.resize(mask, ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_NEAREST)
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.bitwise_not(half),
-                                                           connectivity=4)
-    hh, hw = half.shape
-    x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
-    bw, bh = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
-    at_border = (x == 0) | (y == 0) | (x + bw == hw) | (y + bh == hh)
-    pick = np.flatnonzero(at_border & (stats[:, cv2.CC_STAT_AREA] <= 0.25 * max_area_px))
-    pick = pick[pick > 0]  # label 0: the mask's own pixels
-    if len(pick) == 0:
+    n, labels = cv2.connectedComponents(cv2.bitwise_not(half), connectivity=4)
+    area = np.bincount(labels.reshape(-1), minlength=n)
+    at_border = np.zeros(n, bool)
+    at_border[np.concatenate((labels[0], labels[-1], labels[:, 0], labels[:, -1]))] = True
+    pick = at_border & (area <= 0.25 * max_area_px)
+    pick[0] = False  # label 0: the mask's own pixels
+    if not pick.any():
         return mask
-    fill = np.zeros_like(half)
-    for k in pick:  # few: only ball-sized regions reaching the border
-        sl = (slice(y[k], y[k] + bh[k]), slice(x[k], x[k] + bw[k]))
-        fill[sl][labels[sl] == k] = 255
+    fill = np.where(pick[labels], np.uint8(255), np.uint8(0))
     fill = cv2.resize(fill, (w, h), interpolation=cv2.INTER_NEAREST)
     return cv2.bitwise_or(mask, fill)
 

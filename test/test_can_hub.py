@@ -99,6 +99,28 @@ def test_ipv6_loopback_hub() -> None:
             b.shutdown()
 
 
+def test_a_client_leaving_mid_frame_is_a_log_line_not_a_traceback(
+        capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture) -> None:
+    """When every process stops at once, the hub's thread for a client that has gone fails
+    to send or close (broken pipe, not connected): one log line, no traceback on stderr (the
+    launch Ctrl-C tests fail on a traceback). Any other error in that thread keeps its
+    traceback."""
+    caplog.set_level("INFO", logger="lettuce_harvester.can.hub")
+    with CanHub(port=0) as hub:
+        for exc in (BrokenPipeError(32, "Broken pipe"), OSError(107, "not connected")):
+            try:
+                raise exc
+            except OSError:
+                hub.server.handle_error(None, ("127.0.0.1", 5))
+        assert "Traceback" not in capsys.readouterr().err
+        assert caplog.text.count("left") == 2
+        try:
+            raise ValueError("a bug in the relay")
+        except ValueError:
+            hub.server.handle_error(None, ("127.0.0.1", 5))
+        assert "ValueError: a bug in the relay" in capsys.readouterr().err
+
+
 def test_multicast_is_refused_as_a_bus() -> None:
     """udp_multicast puts frames on the LAN: refused with the reason and the alternative."""
     with pytest.raises(ParamError, match=r"leave this machine.*remote"):

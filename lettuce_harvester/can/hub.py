@@ -61,6 +61,20 @@ def hub_url(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> str:
     return f"ws://{name}:{port}/"
 
 
+def _handle_error(server: Any, request: object, client_address: object) -> None:
+    """The hub server's ``handle_error``: a client that left while the hub was relaying to it
+    (broken pipe, reset, not connected: every process stopping at once) is one log line, not
+    socketserver's traceback on stderr; any other error in a client's thread keeps it."""
+    import socketserver
+    import sys
+
+    exc = sys.exc_info()[1]
+    if isinstance(exc, OSError):
+        log.info("client %s left: %s", client_address, exc)
+        return
+    socketserver.BaseServer.handle_error(server, request, client_address)
+
+
 class CanHub:
     """A python-can-remote server on a loopback address holding one virtual bus."""
 
@@ -72,10 +86,10 @@ class CanHub:
         from can_remote.server import RemoteServer
 
         host = check_loopback(host)
-        server_cls: Any = RemoteServer
+        attrs: dict[str, Any] = {"handle_error": _handle_error}
         if ":" in host:  # IPv6 loopback
-            server_cls = type("RemoteServer6", (RemoteServer,),
-                              {"address_family": socket.AF_INET6})
+            attrs["address_family"] = socket.AF_INET6
+        server_cls: Any = type("HubServer", (RemoteServer,), attrs)
         self.server = server_cls(host, port, interface="virtual", channel=channel)
         self.host = host
         self.channel = channel

@@ -12,6 +12,7 @@ pytest.importorskip("cantools", reason="cantools not installed: pip install -r r
 pytest.importorskip("can_remote", reason="python-can-remote not installed: pip install -r "
                     "requirements.txt")
 
+import errno
 import os
 import signal
 import socket
@@ -105,20 +106,82 @@ def test_a_client_leaving_mid_frame_is_a_log_line_not_a_traceback(
     to send or close (broken pipe, not connected): one log line, no traceback on stderr (the
     launch Ctrl-C tests fail on a traceback). Any other error in that thread keeps its
     traceback."""
-    caplog.set_level("INFO", logger="lettuce_harvester.can.hub")
+    caplog.set_level("DEBUG", logger="lettuce_harvester.can.hub")
     with CanHub(port=0) as hub:
-        for exc in (BrokenPipeError(32, "Broken pipe"), OSError(107, "not connected")):
+        for exc in (BrokenPipeError(errno.EPIPE, "Broken pipe"),
+                    OSError(errno.ENOTCONN, "not connected")):
             try:
                 raise exc
             except OSError:
                 hub.server.handle_error(None, ("127.0.0.1", 5))
         assert "Traceback" not in capsys.readouterr().err
         assert caplog.text.count("left") == 2
-        try:
-            raise ValueError("a bug in the relay")
-        except ValueError:
-            hub.server.handle_error(None, ("127.0.0.1", 5))
-        assert "ValueError: a bug in the relay" in capsys.readouterr().err
+        # other failures keep their traceback: a bug, a bus or file that cannot be opened
+        for exc in (ValueError("a bug in the relay"), OSError(errno.ENODEV, "no device"),
+                    PermissionError(errno.EACCES, "denied")):
+            try:
+                raise exc
+            except Exception:
+                hub.server.handle_error(None, ("127.0.0.1", 5))
+            assert "Traceback" in capsys.readouterr().err
+
+
+def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
+    """A client whose socket is reset (a process killed) while another client sends frames:
+    the hub's thread that relays frames to the vanished client fails on its socket. The hub
+    process prints no traceback, keeps relaying between the others and exits 0."""
+    import struct
+    import threading
+
+    port = _free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "lettuce_harvester.can.hub", "--port",
+                             str(port), "--linger", "0.5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    url = hub_url("127.0.0.1", port)
+    stop = threading.Event()
+    try:
+        deadline = time.monotonic() + 10.0
+        a = None
+        while a is None:
+            try:
+                a = can.Bus(interface="remote", channel=url)
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        b = can.Bus(interface="remote", channel=url)
+        c = can.Bus(interface="remote", channel=url)
+        frame = can.Message(arbitration_id=0x120, data=bytes(8), is_extended_id=False)
+
+        def send() -> None:
+            while not stop.is_set():
+                b.send(frame)
+                time.sleep(0.001)
+
+        sender = threading.Thread(target=send, daemon=True)
+        sender.start()
+        time.sleep(0.3)
+        sock = a.socket
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        sock.close()  # RST: the client vanished mid-stream
+        time.sleep(1.0)
+        while c.recv(0.0) is not None:  # drain what came before
+            pass
+        assert _recv(c) is not None  # the others still hear each other
+        stop.set()
+        sender.join(2.0)
+        b.shutdown()
+        c.shutdown()
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=10.0)
+    finally:
+        stop.set()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err, err
 
 
 def test_multicast_is_refused_as_a_bus() -> None:

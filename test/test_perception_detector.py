@@ -286,7 +286,7 @@ def test_rim_search_starts_from_a_grid_fine_enough_for_small_caps(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """A lit cap showing a small part of its ball lies far from the ball's centre: the rim
     search's coarse grid (``border.RIM_GRID_STEPS`` = 4 steps each way) finds the ball's
-    groove from more of them than a grid of two steps did (27 vs 19 of 40)."""
+    groove from more of them than a grid of two steps did (30 vs 19 of 40)."""
     assert border.RIM_GRID_STEPS == 4
     fine = _lit_caps_found(4, monkeypatch)
     assert fine >= 25
@@ -455,61 +455,80 @@ def test_off_centre_rule_judges_only_blobs_that_are_one_plant() -> None:
     assert r == pytest.approx(30 * 0.5 * (0.33 + 0.7), rel=0.05)
 
 
+def _check_components(mask: np.ndarray, points: list[tuple[float, float]]) -> int:
+    """Assert that ``components_at(mask, points)`` agrees with OpenCV's 8-connected labelling
+    of the mask's nonzero pixels (bounding box, area, centroid, pixels; one label per
+    component, numbered in the points' order); returns how many points were on the mask."""
+    h, w = mask.shape
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    got = components_at(mask, points)
+    seen: dict[int, int] = {}
+    on = 0
+    for (u, v), lab in zip(points, got.labels, strict=True):
+        want = int(labels[min(h - 1, max(0, round(v))), min(w - 1, max(0, round(u)))])
+        assert (want == 0) == (lab == 0)
+        if want == 0:
+            continue
+        if want not in seen:
+            assert lab == len(seen) + 1  # numbered as the points first reach them
+        assert seen.setdefault(want, lab) == lab  # one label per component
+        np.testing.assert_array_equal(got.stats[lab], stats[want])
+        np.testing.assert_allclose(got.centroids[lab], centroids[want], rtol=0, atol=1e-9)
+        x, y, bw, bh, _ = stats[want]
+        np.testing.assert_array_equal(got.crop(lab),
+                                      (labels[y:y + bh, x:x + bw] == want).astype(np.uint8))
+        on += 1
+    assert len(got.stats) == len(seen) + 1
+    return on
+
+
 def test_components_at_points_equal_opencvs_labelling() -> None:
     """The flood-filled components at given points (the plant rules' stand-in for labelling
     the whole mask) have OpenCV's 8-connected labelling's bounding boxes, areas, centroids
-    and pixels, on random blob masks; a point off the mask or outside the image (clamped)
-    gets the label of the pixel it is clamped to, 0 for background."""
+    and pixels: on random blob masks with points in any order, also outside the image
+    (clamped) and off the mask (label 0); on a mask whose nonzero values differ (1, 7, 255:
+    every nonzero pixel counts); and beyond the 255 components one flood mask tells apart
+    (then from the whole labelling)."""
     rng = np.random.default_rng(7)
     checked = 0
     for _ in range(60):
         noise = cv2.GaussianBlur(rng.random((60, 80)).astype(np.float32), (0, 0),
                                  float(rng.uniform(1.0, 4.0)))
         mask = np.where(noise > rng.uniform(0.45, 0.6), np.uint8(255), np.uint8(0))
-        _, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         points = [(float(rng.uniform(-5, 85)), float(rng.uniform(-5, 65))) for _ in range(30)]
-        got = components_at(mask, points)
-        seen: dict[int, int] = {}
-        for (u, v), lab in zip(points, got.labels, strict=True):
-            want = labels[min(59, max(0, round(v))), min(79, max(0, round(u)))]
-            assert (want == 0) == (lab == 0)
-            if want == 0:
-                continue
-            assert seen.setdefault(int(want), lab) == lab  # one label per component
-            np.testing.assert_array_equal(got.stats[lab], stats[want])
-            np.testing.assert_allclose(got.centroids[lab], centroids[want], rtol=0, atol=1e-9)
-            x, y, w, h, _ = stats[want]
-            np.testing.assert_array_equal(got.crop(lab),
-                                          (labels[y:y + h, x:x + w] == want).astype(np.uint8))
-            checked += 1
+        checked += _check_components(mask, points)
     assert checked > 500
-    # more components than the flood mask tells apart: the same answer by labelling
-    many = np.zeros((3, 4 * MAX_SEEDED_COMPONENTS), np.uint8)
-    many[1, ::2] = 255  # isolated pixels: one component each
-    many[0:3, 100:103] = 255  # and one 3 x 3 block
-    points = [(float(x), 1.0) for x in range(0, many.shape[1], 2)] + [(-1.0, -1.0), (1.0, 2.0)]
-    got = components_at(many, points)
-    assert got.labels[:3] == [1, 2, 3] and got.labels[-2:] == [0, 0]
-    block = got.labels[50]
-    assert got.labels[51] == block and got.stats[block].tolist() == [100, 0, 3, 3, 9]
-    assert got.centroids[block].tolist() == [101.0, 1.0]
-    np.testing.assert_array_equal(got.crop(block), np.ones((3, 3), np.uint8))
-    # 510 pixels, two of them in the block: 509 components
-    assert len(set(got.labels)) - 1 == len(got.stats) - 1 == 2 * MAX_SEEDED_COMPONENTS - 1
+    values = np.zeros((6, 6), np.uint8)
+    values[1, 1], values[1, 2], values[2, 3], values[4, 4] = 1, 255, 7, 200
+    assert _check_components(values, [(4.0, 4.0), (1.0, 1.0), (0.0, 0.0), (3.0, 2.0)]) == 3
+    for n in (MAX_SEEDED_COMPONENTS, MAX_SEEDED_COMPONENTS + 1):  # isolated pixels
+        many = np.zeros((3, 2 * n), np.uint8)
+        many[1, ::2] = 255
+        xs = [float(x) for x in range(0, 2 * n, 2)]
+        order = rng.permutation(len(xs))
+        assert _check_components(many, [(xs[k], 1.0) for k in order] + [(1.0, 1.0)]) == n
 
 
 def test_fill_border_holes_fills_small_regions_cut_by_the_border_only() -> None:
-    """A background region that reaches the image border and is at most ``max_area_px`` is
-    filled (a pale ball whose leaves are cut by the border); a larger one (soil along the
-    edge) and an enclosed hole (``fill_holes``' job) are left; the mask's pixels stay."""
+    """A background region that reaches the image border (any of the four edges) and is at
+    most ``max_area_px`` is filled (a pale ball whose leaves are cut by the border); a larger
+    one (soil along the edge), an enclosed hole (``fill_holes``' job) and an enclosed hole
+    touching a filled region only at a corner (regions are 4-connected) are left; the mask's
+    own pixels stay. Regions on even pixel coordinates (the work is at half resolution)."""
     mask = np.full((120, 160), 255, np.uint8)
-    mask[0:20, 60:80] = 0  # 400 px at the top edge: filled
+    small = [(slice(0, 20), slice(60, 80)), (slice(100, 120), slice(100, 120)),
+             (slice(20, 40), slice(140, 160))]  # 400 px at the top, bottom and right edges
+    for sl in small:
+        mask[sl] = 0
     mask[40:120, 0:40] = 0  # 3200 px along the left edge: too large
     mask[60:70, 100:110] = 0  # enclosed: left
+    mask[20:24, 80:84] = 0  # enclosed, its corner touching the top region's corner
     out = border.fill_border_holes(mask, 2000.0)
-    assert out[0:20, 60:80].min() == 255
+    for sl in small:
+        assert out[sl].min() == 255
     assert out[40:120, 0:40].max() == 0
     assert out[60:70, 100:110].max() == 0
+    assert out[20:24, 80:84].max() == 0
     assert (out[mask > 0] == 255).all()
     np.testing.assert_array_equal(border.fill_border_holes(mask, 100.0), mask)
 

@@ -25,10 +25,14 @@ and launch) is ignored.
 from __future__ import annotations
 
 import argparse
+import errno
 import ipaddress
 import logging
+import socketserver
+import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from ..stop_signals import StopSignals
@@ -61,18 +65,45 @@ def hub_url(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> str:
     return f"ws://{name}:{port}/"
 
 
-def _handle_error(server: Any, request: object, client_address: object) -> None:
-    """The hub server's ``handle_error``: a client that left while the hub was relaying to it
-    (broken pipe, reset, not connected: every process stopping at once) is one log line, not
-    socketserver's traceback on stderr; any other error in a client's thread keeps it."""
-    import socketserver
-    import sys
+CLIENT_LEFT_ERRNOS = frozenset({errno.EPIPE, errno.ECONNRESET, errno.ECONNABORTED,
+                                 errno.ENOTCONN, errno.ESHUTDOWN})
+"""Socket errors that mean the peer has gone (broken pipe, reset, aborted, not connected,
+shut down), as when every process stops at once."""
 
+
+def client_left(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a socket error of a client that has gone (CLIENT_LEFT_ERRNOS), not
+    some other failure (a bus that cannot be opened, a file error, a bug)."""
+    return isinstance(exc, OSError) and exc.errno in CLIENT_LEFT_ERRNOS
+
+
+def _handle_error(server: Any, request: object, client_address: object) -> None:
+    """The hub server's ``handle_error`` (a client's request thread): a client that left
+    while the hub was relaying to it is a debug line, not socketserver's traceback on stderr;
+    any other error keeps its traceback."""
     exc = sys.exc_info()[1]
-    if isinstance(exc, OSError):
-        log.info("client %s left: %s", client_address, exc)
+    if client_left(exc):
+        log.debug("client %s left: %s", client_address, exc)
         return
     socketserver.BaseServer.handle_error(server, request, client_address)
+
+
+def quiet_departed_clients(previous: Callable[[threading.ExceptHookArgs], object]
+                           ) -> Callable[[threading.ExceptHookArgs], None]:
+    """A ``threading.excepthook`` for the hub's process: python-can-remote sends a client
+    its frames from a thread of its own (``_send_to_client``) that dies on the client's
+    socket error when the client has gone; that is a debug line. Every other uncaught
+    exception, of that thread or any other, goes to ``previous``."""
+
+    def hook(args: threading.ExceptHookArgs) -> None:
+        thread = args.thread
+        if client_left(args.exc_value) and thread is not None and (
+                "_send_to_client" in thread.name):
+            log.debug("%s: client left: %s", thread.name, args.exc_value)
+            return
+        previous(args)
+
+    return hook
 
 
 class CanHub:
@@ -141,8 +172,6 @@ class CanHub:
 
 def main(argv: list[str] | None = None) -> int:
     """``can_hub [--host 127.0.0.1] [--port 54701] [--channel harvester] [--linger 1.0]``."""
-    import sys
-
     args_in = list(sys.argv[1:] if argv is None else argv)
     if "--ros-args" in args_in:  # ros2 run / launch append ROS arguments: not ours
         args_in = args_in[:args_in.index("--ros-args")]
@@ -154,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="on a stop signal, relay for up to this long while clients are "
                         "still connected, seconds")
     args = parser.parse_args(args_in)
+    threading.excepthook = quiet_departed_clients(threading.excepthook)
     stop = StopSignals().install()
     logging.basicConfig(level=logging.WARNING, format="[can_hub] %(levelname)s %(message)s")
     try:

@@ -1356,7 +1356,7 @@ class LettuceDetector:
         # a plant left without a head: its head is at its centre (its ball did not show)
         held = {head_labels[k] for k in keep}
         centres = []
-        for lab in sorted(dropped - held):
+        for lab in sorted(dropped - held):  # labels number plants in their heads' order
             plant_r = math.sqrt(stats[lab, cv2.CC_STAT_AREA] / math.pi)
             if plant_r >= 0.8 * 0.5 * p.young_head_diameter_min_m / gsd_at[lab]:
                 cu, cv_ = centroids[lab]

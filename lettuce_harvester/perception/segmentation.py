@@ -158,20 +158,21 @@ class Components:
     flood fills from those points rather than by labelling the whole image (OpenCV's
     ``connectedComponentsWithStats`` costs about 0.6 ms on a 320 x 240 mask; a fill costs
     what its component's size does). ``labels[k]``: the component of point k, 0 when the
-    point is not on the mask, else 1, 2, ... in order of first appearance;
-    ``stats[lab]``: x, y, width, height, area (px) as OpenCV's ``CC_STAT_*`` columns, row 0
-    unused; ``centroids[lab]``: (u, v) px; ``filled``: a (h + 2, w + 2) label image,
-    ``lab`` on a component's pixels, offset by one pixel."""
+    point is not on the mask, else 1, 2, ... in the order the points first reach them (not
+    OpenCV's raster order); ``stats[lab]``: x, y, width, height, area (px) as OpenCV's
+    ``CC_STAT_*`` columns, row 0 zeros; ``centroids[lab]``: (u, v) px, row 0 NaN;
+    ``image``: (h, w) label image, ``lab`` on the pixels of the components found, 0
+    elsewhere (other components included)."""
 
     labels: list[int]
     stats: np.ndarray
     centroids: np.ndarray
-    filled: np.ndarray
+    image: np.ndarray
 
     def crop(self, lab: int) -> np.ndarray:
         """Component ``lab`` as a uint8 0/1 mask cropped to its bounding box."""
         x, y, w, h = (int(a) for a in self.stats[lab, :4])
-        return (self.filled[y + 1:y + 1 + h, x + 1:x + 1 + w] == lab).view(np.uint8)
+        return (self.image[y:y + h, x:x + w] == lab).view(np.uint8)
 
 
 MAX_SEEDED_COMPONENTS = 255
@@ -180,33 +181,38 @@ it labels the whole mask instead."""
 
 
 def components_at(mask: np.ndarray, points: list[tuple[float, float]]) -> Components:
-    """The 8-connected components of the uint8 0/255 ``mask`` at ``points`` ((u, v) px, rounded and
-    clamped into the image): see ``Components``. Points on more than
-    ``MAX_SEEDED_COMPONENTS`` components: the same, from labelling the whole mask."""
+    """The 8-connected components of the nonzero pixels of the uint8 ``mask`` at ``points``
+    ((u, v) px, rounded and clamped into the image): see ``Components``. Points on more than
+    ``MAX_SEEDED_COMPONENTS`` distinct components: the same, from labelling the whole
+    mask."""
+    mask = np.ascontiguousarray(mask)
     h, w = mask.shape
-    filled = np.zeros((h + 2, w + 2), np.uint8)
+    filled = np.zeros((h + 2, w + 2), np.uint8)  # OpenCV's flood mask (it sets its frame to 1)
+    image = filled[1:-1, 1:-1]
     labels: list[int] = []
     rows: list[tuple[int, int, int, int, int]] = [(0, 0, 0, 0, 0)]
     cents: list[tuple[float, float]] = [(math.nan, math.nan)]
     for u, v in points:
         x, y = min(w - 1, max(0, round(u))), min(h - 1, max(0, round(v)))
-        if not mask[y, x]:
+        seed = int(mask[y, x])
+        if not seed:
             labels.append(0)
             continue
-        lab = int(filled[y + 1, x + 1])
+        lab = int(image[y, x])
         if lab == 0:
             lab = len(rows)
             if lab > MAX_SEEDED_COMPONENTS:
                 return _components_by_labelling(mask, points)
+            # every nonzero pixel: values within [seed - (seed - 1), seed + 255]
             area, _, _, (bx, by, bw, bh) = cv2.floodFill(
-                mask, filled, (x, y), 0, 0, 0, 8 | cv2.FLOODFILL_MASK_ONLY | (lab << 8)
-                | cv2.FLOODFILL_FIXED_RANGE)
-            m = cv2.moments((filled[by + 1:by + 1 + bh, bx + 1:bx + 1 + bw] == lab)
-                            .view(np.uint8), binaryImage=True)
+                mask, filled, (x, y), 0, seed - 1, 255,
+                8 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (lab << 8))
+            m = cv2.moments((image[by:by + bh, bx:bx + bw] == lab).view(np.uint8),
+                            binaryImage=True)
             rows.append((bx, by, bw, bh, int(area)))
             cents.append((bx + m["m10"] / m["m00"], by + m["m01"] / m["m00"]))
         labels.append(lab)
-    return Components(labels, np.array(rows, np.int64), np.array(cents, np.float64), filled)
+    return Components(labels, np.array(rows, np.int64), np.array(cents, np.float64), image)
 
 
 def _components_by_labelling(mask: np.ndarray, points: list[tuple[float, float]]
@@ -220,13 +226,11 @@ def _components_by_labelling(mask: np.ndarray, points: list[tuple[float, float]]
     number = {lab: k + 1 for k, lab in enumerate(order)}
     lut = np.zeros(len(stats), np.int32)
     lut[order] = np.arange(1, len(order) + 1, dtype=np.int32)
-    filled = np.zeros((h + 2, w + 2), np.int32)
-    filled[1:-1, 1:-1] = lut[image]
     rows = np.zeros((len(order) + 1, stats.shape[1]), np.int64)
     rows[1:] = stats[order]
     cents = np.full((len(order) + 1, 2), np.nan)
     cents[1:] = centroids[order]
-    return Components([number.get(lab, 0) for lab in found], rows, cents, filled)
+    return Components([number.get(lab, 0) for lab in found], rows, cents, lut[image])
 
 
 def disc_share(mask: np.ndarray, u: float, v: float, r: float) -> float:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import can
 
+from lettuce_harvester.can import hub as hub_module
 from lettuce_harvester.can.bridge import CanBridge
 from lettuce_harvester.can.config import BridgeConfig, BusParams, EcuConfig
 from lettuce_harvester.can.ecu_emulator import EcuEmulator
@@ -101,12 +102,13 @@ def test_ipv6_loopback_hub() -> None:
 
 
 def test_a_client_leaving_mid_frame_is_a_log_line_not_a_traceback(
-        capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture) -> None:
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     """When every process stops at once, the hub's thread for a client that has gone fails
     to send or close (broken pipe, not connected): one log line, no traceback on stderr (the
     launch Ctrl-C tests fail on a traceback). Any other error in that thread keeps its
     traceback."""
-    caplog.set_level("DEBUG", logger="lettuce_harvester.can.hub")
+    lines: list[tuple[object, ...]] = []  # the hub logger's debug calls, whatever the
+    monkeypatch.setattr(hub_module.log, "debug", lambda *a, **_: lines.append(a))  # config
     with CanHub(port=0) as hub:
         for exc in (BrokenPipeError(errno.EPIPE, "Broken pipe"),
                     OSError(errno.ENOTCONN, "not connected")):
@@ -115,7 +117,7 @@ def test_a_client_leaving_mid_frame_is_a_log_line_not_a_traceback(
             except OSError:
                 hub.server.handle_error(None, ("127.0.0.1", 5))
         assert "Traceback" not in capsys.readouterr().err
-        assert caplog.text.count("left") == 2
+        assert len(lines) == 2 and all("left" in str(line[0]) for line in lines)
         # other failures keep their traceback: a bug, a bus or file that cannot be opened
         for exc in (ValueError("a bug in the relay"), OSError(errno.ENODEV, "no device"),
                     PermissionError(errno.EACCES, "denied")):
@@ -127,10 +129,9 @@ def test_a_client_leaving_mid_frame_is_a_log_line_not_a_traceback(
 
 
 def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
-    """A client whose socket is reset (a process killed) while another client sends frames:
-    the hub's thread that relays frames to the vanished client fails on its socket. The hub
-    process prints no traceback, keeps relaying between the others and exits 0."""
-    import struct
+    """A client process killed (SIGKILL: its socket reset, frames unread) while another
+    client sends frames: the hub's threads for the vanished client fail on its socket. The
+    hub process prints no traceback, keeps relaying between the others and exits 0."""
     import threading
 
     port = _free_port()
@@ -140,18 +141,24 @@ def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     url = hub_url("127.0.0.1", port)
     stop = threading.Event()
+    victim = None
     try:
         deadline = time.monotonic() + 10.0
-        a = None
-        while a is None:
+        b = None
+        while b is None:
             try:
-                a = can.Bus(interface="remote", channel=url)
+                b = can.Bus(interface="remote", channel=url)
             except Exception:
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.1)
-        b = can.Bus(interface="remote", channel=url)
         c = can.Bus(interface="remote", channel=url)
+        victim = subprocess.Popen(
+            [sys.executable, "-c", "import can, sys, time\n"
+             f"bus = can.Bus(interface='remote', channel={url!r})\n"
+             "print('connected', flush=True)\ntime.sleep(60)"],
+            stdout=subprocess.PIPE, text=True, env=env)
+        assert victim.stdout is not None and victim.stdout.readline().strip() == "connected"
         frame = can.Message(arbitration_id=0x120, data=bytes(8), is_extended_id=False)
 
         def send() -> None:
@@ -161,10 +168,9 @@ def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
 
         sender = threading.Thread(target=send, daemon=True)
         sender.start()
-        time.sleep(0.3)
-        sock = a.socket
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-        sock.close()  # RST: the client vanished mid-stream
+        time.sleep(0.5)
+        victim.kill()  # mid-stream
+        victim.wait(5.0)
         time.sleep(1.0)
         while c.recv(0.0) is not None:  # drain what came before
             pass
@@ -177,9 +183,10 @@ def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
         _out, err = proc.communicate(timeout=10.0)
     finally:
         stop.set()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        for p in (victim, proc):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
     assert proc.returncode == 0, err
     assert "Traceback" not in err, err
 

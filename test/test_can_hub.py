@@ -46,6 +46,18 @@ def _recv(bus: can.BusABC, timeout_s: float = 2.0) -> can.Message | None:
     return None
 
 
+def _connect_when_up(url: str, timeout_s: float = 10.0) -> can.BusABC:
+    """A client bus on the hub at ``url``, retried until a hub process has come up."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return can.Bus(interface="remote", channel=url)
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
 def test_two_clients_hear_each_other_and_not_themselves() -> None:
     """A frame sent by one client reaches the other, unchanged, and is not echoed back."""
     with CanHub(port=0) as hub:
@@ -143,15 +155,7 @@ def test_hub_process_survives_a_client_vanishing_while_frames_flow() -> None:
     stop = threading.Event()
     victim = None
     try:
-        deadline = time.monotonic() + 10.0
-        b = None
-        while b is None:
-            try:
-                b = can.Bus(interface="remote", channel=url)
-            except Exception:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.1)
+        b = _connect_when_up(url)
         c = can.Bus(interface="remote", channel=url)
         victim = subprocess.Popen(
             [sys.executable, "-c", "import can, sys, time\n"
@@ -253,15 +257,7 @@ def test_hub_process_exits_0_on_a_stop_signal_after_its_clients_last_frames(
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     url = hub_url("127.0.0.1", port)
     try:
-        deadline = time.monotonic() + 10.0
-        a = b = None
-        while a is None:
-            try:
-                a = can.Bus(interface="remote", channel=url)
-            except Exception:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.1)
+        a = _connect_when_up(url)
         b = can.Bus(interface="remote", channel=url)
         proc.send_signal(sig)
         proc.send_signal(sig)

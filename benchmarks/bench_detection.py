@@ -29,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.naive_baseline import detect_naive
+from lettuce_harvester.allocator import keep_freed_memory
 from lettuce_harvester.control.geometry import (
     CameraWindow,
     Pose,
@@ -115,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a detector parameter, e.g. work_width_px=256")
     args = ap.parse_args(argv)
+    allocator = keep_freed_memory()  # as the camera node and the CLI do at start-up
     window, geometry = CameraWindow(), VehicleGeometry()
     ranges = ConditionRanges()
     overrides = {f"detector.{k}": v for k, v in parse_overrides(args.set).items()}
@@ -215,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         best.append(min(runs))
         naive.append(min(base))
     print(f"  {len(best)} frames re-timed, best of 3 each: median {np.median(best):.2f} ms "
-          f"(the single pass above runs under whatever else loads the machine)")
+          f"(the single pass above runs under whatever else loads the machine); glibc "
+          f"allocator keeping freed memory: {allocator} (benchmarks/bench_alloc.py)")
     print(f"  machine reference: the naive baseline (benchmarks/naive_baseline.py) on the same "
           f"frames, best of 3: median {np.median(naive):.2f} ms; detector / baseline "
           f"{np.median(best) / np.median(naive):.2f}x (compare stops run on different "

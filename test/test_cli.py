@@ -72,6 +72,16 @@ def test_field_paths_are_taken_verbatim(tmp_path: Path,
         assert json.loads(capsys.readouterr().out)["heads"] == 10
 
 
+def test_every_command_first_keeps_freed_memory(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI tells glibc's allocator to keep freed memory before it runs a command, as the
+    nodes do (``allocator.keep_freed_memory``)."""
+    calls: list[str] = []
+    monkeypatch.setattr("lettuce_harvester.tools.cli.keep_freed_memory",
+                        lambda: calls.append("kept") or "set")
+    assert main(["scenarios"]) == 0
+    assert calls == ["kept"]
+
+
 def test_listing_commands(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenarios"]) == 0
     assert "hard" in capsys.readouterr().out

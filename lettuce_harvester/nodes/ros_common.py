@@ -31,6 +31,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
+from ..allocator import keep_freed_memory
 from ..params import ParamError
 from ..stop_signals import StopSignals
 
@@ -148,15 +149,17 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
         on_exit: Callable[[Node], None] | None = None) -> None:
     """The demo_nodes_py main pattern, with an exit that cannot be interrupted.
 
-    init, node, spin; ``before_spin`` runs after construction (e.g. lifecycle autostart);
-    ``on_exit`` runs before ``destroy_node`` on every way out (a signal, a lifecycle shutdown,
-    an exception from a callback), e.g. to put STOP on the CAN bus. SIGINT and SIGTERM only
-    end the spin (``stop_signals.StopSignals``): repeated Ctrl-C cannot interrupt the cleanup, and
-    the process exits 0. A node with a ``finished`` future (``rclpy.task.Future``) also stops
+    init, node, spin, after telling glibc's allocator to keep freed memory (``allocator``);
+    ``before_spin`` runs after construction (e.g. lifecycle autostart); ``on_exit`` runs
+    before ``destroy_node`` on every way out (a signal, a lifecycle shutdown, an exception
+    from a callback), e.g. to put STOP on the CAN bus. SIGINT and SIGTERM only end the spin
+    (``stop_signals.StopSignals``): repeated Ctrl-C cannot interrupt the cleanup, and the
+    process exits 0. A node with a ``finished`` future (``rclpy.task.Future``) also stops
     when it is done (can_bridge after a lifecycle shutdown). Bad parameters exit 1 with the
     reason; an exception from a callback is re-raised after the cleanup.
     """
     stop = StopSignals().install()
+    keep_freed_memory()  # per-frame arrays reuse the heap's pages (see allocator.py)
     rclpy.init(args=args)
     node: Node | None = None
     failed = ""

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..allocator import keep_freed_memory
 from ..control.config import GROUPS, PRESETS, ControllerConfig, load_controller_config
 from ..params import ParamError, specs
 from ..sim.config import SimConfig, load_sim_config, resolve_field
@@ -266,6 +267,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(argv).parse_args(argv)
+    keep_freed_memory()  # per-frame arrays reuse the heap's pages (see allocator.py)
     try:
         return int(args.func(args) or 0)
     except (ParamError, FieldError, KeyError, ValueError) as exc:

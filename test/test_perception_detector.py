@@ -30,6 +30,7 @@ from lettuce_harvester.perception.segmentation import (
     MAX_SEEDED_COMPONENTS,
     components_at,
     excess_green,
+    fill_holes,
     to_uint8,
     vegetation_mask,
 )
@@ -507,6 +508,36 @@ def test_components_at_points_equal_opencvs_labelling() -> None:
         xs = [float(x) for x in range(0, 2 * n, 2)]
         order = rng.permutation(len(xs))
         assert _check_components(many, [(xs[k], 1.0) for k in order] + [(1.0, 1.0)]) == n
+
+
+def test_fill_holes_fills_exactly_the_background_that_does_not_reach_the_border() -> None:
+    """Against a definition by labelling: background regions (4-connected) that touch no image
+    edge become 255, everything else is unchanged (the mask's own values too), on random
+    masks and on a hole touching an edge, a hole whose corner touches the border region, and
+    masks all background or all set."""
+    rng = np.random.default_rng(5)
+
+    def by_labelling(mask: np.ndarray) -> np.ndarray:
+        _, lab = cv2.connectedComponents((mask == 0).view(np.uint8), connectivity=4)
+        edge = set(np.concatenate((lab[0], lab[-1], lab[:, 0], lab[:, -1])).tolist())
+        holes = (mask == 0) & ~np.isin(lab, sorted(edge))
+        return np.where(holes, np.uint8(255), mask)
+
+    masks = []
+    for k in range(60):
+        blobs = cv2.GaussianBlur(rng.uniform(0, 1, (30 + k, 40)).astype(np.float32), (0, 0), 1.5)
+        masks.append(np.where(blobs > 0.5, rng.choice([255, 1, 77], (30 + k, 40)), 0)
+                     .astype(np.uint8))
+    ring = np.zeros((9, 9), np.uint8)
+    ring[1:8, 1:8], ring[3:6, 3:6] = 255, 0  # an enclosed hole
+    ring[4, 0:3] = 0  # and a channel from the hole's side to the left edge: not enclosed
+    corner = np.full((9, 9), 255, np.uint8)
+    corner[0:3, 0:3], corner[3:5, 3:5] = 0, 0  # touches the border region at a corner only
+    masks += [ring, corner, np.zeros((5, 7), np.uint8), np.full((5, 7), 255, np.uint8)]
+    for mask in masks:
+        np.testing.assert_array_equal(fill_holes(mask), by_labelling(mask))
+    assert fill_holes(corner)[3:5, 3:5].min() == 255
+    assert fill_holes(ring)[3:6, 3:6].max() == 0
 
 
 def test_fill_border_holes_fills_small_regions_cut_by_the_border_only() -> None:

@@ -143,13 +143,11 @@ def open_close(mask: np.ndarray, open_px: int, close_px: int) -> np.ndarray:
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
     """Fill the background regions of a uint8 0/255 mask that do not reach the image border."""
-    h, w = mask.shape
-    padded = np.zeros((h + 2, w + 2), np.uint8)
-    padded[1:-1, 1:-1] = mask
-    flood = padded.copy()
-    cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 255)
-    holes = cv2.bitwise_not(flood)[1:-1, 1:-1]
-    return cv2.bitwise_or(mask, holes)
+    # the background reached from outside (a one-pixel frame of background joins every
+    # border pixel) becomes 255; what stays 0 is enclosed
+    flood = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    cv2.floodFill(flood, None, (0, 0), 255)
+    return cv2.bitwise_or(mask, cv2.compare(flood[1:-1, 1:-1], 0, cv2.CMP_EQ))
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from lettuce_harvester.perception.camera_model import (
     CameraIntrinsics,
     CameraModel,
     CameraMounting,
+    GroundSamplingGrid,
     intrinsics_from_camera_info,
     intrinsics_from_opencv_yaml,
     load_calibration,
@@ -223,3 +224,37 @@ def test_metres_per_pixel_default() -> None:
     tilted = CameraModel(mounting=replace(CameraMounting(), pitch_rad=1.0))
     g = tilted.metres_per_pixel(np.array([[320.0, 50.0], [320.0, 450.0]]))
     assert g[0] > g[1]  # farther rows cover more ground per pixel
+
+
+@pytest.mark.parametrize("camera", [
+    CameraModel(),
+    CameraModel(intrinsics=DISTORTED, mounting=CameraMounting(pitch_rad=math.radians(60))),
+    CameraModel(intrinsics=DISTORTED, mounting=CameraMounting(pitch_rad=math.radians(80),
+                                                              yaw_rad=0.3)),
+], ids=["straight-down", "pitched-60deg-distorted", "pitched-80deg-yawed-distorted"])
+def test_ground_sampling_grid_matches_the_exact_rays(camera: CameraModel) -> None:
+    """Bilinear between nodes 8 px apart, the grid's metres per pixel is within 3e-4 of
+    ``metres_per_pixel`` everywhere in the image and 40 px beyond its edges, at the soil and
+    at a head height; beyond the grid it takes the edge cells' values (finite)."""
+    rng = np.random.default_rng(11)
+    w, h = camera.size
+    uv = np.column_stack((rng.uniform(-40, w + 40, 3000), rng.uniform(-40, h + 40, 3000)))
+    for z in (0.0, 0.25):
+        grid = GroundSamplingGrid.of(camera, z)
+        exact = camera.metres_per_pixel(uv, z)
+        got = np.array(grid.at([(float(u), float(v)) for u, v in uv]))
+        assert np.isfinite(exact).all()
+        np.testing.assert_allclose(got, exact, rtol=3e-4)
+        far = grid.at([(-500.0, -500.0), (w + 500.0, h + 500.0), (math.nan, 1.0)])
+        assert math.isfinite(far[0]) and math.isfinite(far[1]) and math.isnan(far[2])
+        assert far[0] == pytest.approx(grid.at([(grid.u0, grid.v0)])[0])
+
+
+def test_ground_sampling_grid_is_nan_where_the_rays_miss_the_ground() -> None:
+    """A camera looking above the horizon in its top rows: NaN there, as the exact rays."""
+    camera = CameraModel(mounting=CameraMounting(pitch_rad=math.radians(15)))
+    grid = GroundSamplingGrid.of(camera)
+    top, bottom = grid.at([(320.0, 0.0), (320.0, 479.0)])
+    assert math.isnan(float(camera.metres_per_pixel(np.array([[320.0, 0.0]]))[0]))
+    assert math.isnan(top) and bottom == pytest.approx(
+        float(camera.metres_per_pixel(np.array([[320.0, 479.0]]))[0]), rel=1e-4)

@@ -264,6 +264,61 @@ class CameraModel:
                 math.degrees(2.0 * math.atan(0.5 * k.height_px / k.fy)))
 
 
+SAMPLING_GRID_STEP_PX = 8.0
+"""Spacing (image px) of ``GroundSamplingGrid``'s nodes. The ground sampling varies smoothly:
+bilinear between nodes 8 px apart, it is within 2e-4 (relative) of the exact value for a camera
+pitched 60 deg with strong lens distortion (k1 = -0.21), within 5e-5 without the distortion,
+and exact (to rounding) for a straight-down camera without distortion. The detector's size
+checks have tolerances of tens of percent."""
+SAMPLING_GRID_MARGIN = 8
+"""Nodes beyond each image edge (64 px at 8 px steps): a head cut by the border may have its
+centre outside the image."""
+
+
+@dataclass(frozen=True)
+class GroundSamplingGrid:
+    """A camera's ground sampling (``CameraModel.metres_per_pixel`` on the plane
+    ``plane_z``) sampled on a grid of pixels, for the few lookups per frame of a detector:
+    bilinear interpolation in plain Python costs microseconds, where a batch of exact rays
+    costs about 0.1 ms. ``values[j, i]``: metres per pixel at pixel (u0 + i step, v0 + j step)
+    (NaN where the ray misses the plane); beyond the grid the edge cells extend."""
+
+    u0: float
+    v0: float
+    step: float
+    values: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def of(cls, camera: CameraModel, plane_z: float = 0.0,
+           step: float = SAMPLING_GRID_STEP_PX, margin: int = SAMPLING_GRID_MARGIN
+           ) -> GroundSamplingGrid:
+        w, h = camera.size
+        us = np.arange(-margin, math.ceil((w - 1) / step) + margin + 1) * step
+        vs = np.arange(-margin, math.ceil((h - 1) / step) + margin + 1) * step
+        uu, vv = np.meshgrid(us, vs)
+        g = camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())), plane_z)
+        rows = tuple(tuple(float(x) for x in row) for row in g.reshape(uu.shape))
+        return cls(float(us[0]), float(vs[0]), float(step), rows)
+
+    def at(self, uv: list[tuple[float, float]]) -> list[float]:
+        """Metres per pixel at pixels ``uv`` (image px), bilinear between the nodes."""
+        g = self.values
+        i_max, j_max = len(g[0]) - 2, len(g) - 2
+        out = []
+        for u, v in uv:
+            fu, fv = (u - self.u0) / self.step, (v - self.v0) / self.step
+            if not (math.isfinite(fu) and math.isfinite(fv)):
+                out.append(math.nan)
+                continue
+            i = min(max(math.floor(fu), 0), i_max)
+            j = min(max(math.floor(fv), 0), j_max)
+            a, b = min(max(fu - i, 0.0), 1.0), min(max(fv - j, 0.0), 1.0)
+            top, bottom = g[j], g[j + 1]
+            out.append((1.0 - b) * ((1.0 - a) * top[i] + a * top[i + 1])
+                       + b * ((1.0 - a) * bottom[i] + a * bottom[i + 1]))
+        return out
+
+
 # ---------------------------------------------------------------------------- calibration input
 
 

@@ -91,7 +91,13 @@ from .border import (
     rim_circle,
     roundness_of_ellipse,
 )
-from .camera_model import CAMERA_GROUPS, NODE_NAME, CameraModel, camera_model_from_flat
+from .camera_model import (
+    CAMERA_GROUPS,
+    NODE_NAME,
+    CameraModel,
+    GroundSamplingGrid,
+    camera_model_from_flat,
+)
 from .illumination import REFERENCE_LEVEL, neutral_bright, normalise_illumination
 from .oblique import anisotropy, ground_elongation, ground_jacobian, ground_perimeter, shape_map
 from .pixel_scale import PixelScale
@@ -592,6 +598,7 @@ class LettuceDetector:
             raise ParamError("camera: the image centre does not look at the ground plane")
         if scale is None:
             self._gsd_centre = gsd
+        self._gsd_grid = GroundSamplingGrid.of(self.camera, z)  # for _local_gsd
         # an oblique camera: balls are smaller far away (sizes are checked at each blob's own
         # scale) and foreshortened (shapes are judged on the ground, see oblique.py)
         uu, vv = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
@@ -796,9 +803,8 @@ class LettuceDetector:
             return np.zeros(0)
         if self._scale is not None or self.camera is None:
             return np.full(len(centres), self._gsd_centre * math.sqrt(sx * sy))
-        c = np.array(centres, dtype=float)
-        uv = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
-        g = self.camera.metres_per_pixel(uv, self.params.head_height_m) * math.sqrt(sx * sy)
+        uv = [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in centres]
+        g = np.array(self._gsd_grid.at(uv)) * math.sqrt(sx * sy)
         return np.where(np.isfinite(g) & (g > 0), g, self._gsd_centre * sx)
 
     def _vegetation(self, small: np.ndarray, planes: Planes | None = None) -> np.ndarray:

@@ -7,8 +7,9 @@ back to the kernel once it exceeds its trim threshold. Either way the next frame
 on pages the kernel must map and zero again: one page fault per 4 kB. glibc raises the mmap
 threshold by itself after the first such block is freed, so how much of this a process pays
 depends on what it did before. On the shared machines this package is developed on a fault is
-slow enough that a process that had not yet made large arrays spent about 7.5 ms per frame in
-``LettuceDetector.detect`` against 4.7 ms with the settings below (``benchmarks/bench_alloc.py``).
+slow: in fresh processes that give the detector a new copy of each frame, as the camera node
+does, ``LettuceDetector.detect`` took 0.72x the time per frame with the settings below
+(``benchmarks/bench_alloc.py``).
 
 ``keep_freed_memory`` sets both thresholds high, so blocks of up to ``MMAP_THRESHOLD_BYTES`` come
 from the heap and up to ``TRIM_THRESHOLD_BYTES`` of freed heap stay mapped. The process then

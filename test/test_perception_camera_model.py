@@ -229,32 +229,47 @@ def test_metres_per_pixel_default() -> None:
 @pytest.mark.parametrize("camera", [
     CameraModel(),
     CameraModel(intrinsics=DISTORTED, mounting=CameraMounting(pitch_rad=math.radians(60))),
+    CameraModel(intrinsics=CameraIntrinsics(k1=-0.21),
+                mounting=CameraMounting(pitch_rad=math.radians(60))),
     CameraModel(intrinsics=DISTORTED, mounting=CameraMounting(pitch_rad=math.radians(80),
                                                               yaw_rad=0.3)),
-], ids=["straight-down", "pitched-60deg-distorted", "pitched-80deg-yawed-distorted"])
+    CameraModel(mounting=CameraMounting(pitch_rad=math.radians(30))),
+    CameraModel(mounting=CameraMounting(pitch_rad=math.radians(21))),  # horizon in view
+    CameraModel(intrinsics=DISTORTED).scaled(333, 250),
+    CameraModel(intrinsics=DISTORTED).scaled(1920, 1440),
+], ids=["straight-down", "pitched-60deg-distorted", "pitched-60deg-k1", "pitched-80deg-yawed",
+        "pitched-30deg", "pitched-21deg", "distorted-333x250", "distorted-1920x1440"])
 def test_ground_sampling_grid_matches_the_exact_rays(camera: CameraModel) -> None:
-    """Bilinear between nodes 8 px apart, the grid's metres per pixel is within 3e-4 of
-    ``metres_per_pixel`` everywhere in the image and 40 px beyond its edges, at the soil and
-    at a head height; beyond the grid it takes the edge cells' values (finite)."""
+    """Everywhere in the image and up to 100 px beyond its edges, at the soil and at a head
+    height, the grid's metres per pixel is within 1e-3 of ``metres_per_pixel`` (NaN where
+    that is NaN; the check at the cells' centres holds it to about
+    ``SAMPLING_GRID_TOLERANCE``): bilinear where its cell passed the check, exact rays
+    elsewhere."""
     rng = np.random.default_rng(11)
     w, h = camera.size
-    uv = np.column_stack((rng.uniform(-40, w + 40, 3000), rng.uniform(-40, h + 40, 3000)))
+    uv = np.column_stack((rng.uniform(-100, w + 100, 3000), rng.uniform(-100, h + 100, 3000)))
     for z in (0.0, 0.25):
         grid = GroundSamplingGrid.of(camera, z)
         exact = camera.metres_per_pixel(uv, z)
         got = np.array(grid.at([(float(u), float(v)) for u, v in uv]))
-        assert np.isfinite(exact).all()
-        np.testing.assert_allclose(got, exact, rtol=3e-4)
-        far = grid.at([(-500.0, -500.0), (w + 500.0, h + 500.0), (math.nan, 1.0)])
-        assert math.isfinite(far[0]) and math.isfinite(far[1]) and math.isnan(far[2])
-        assert far[0] == pytest.approx(grid.at([(grid.u0, grid.v0)])[0])
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(exact))
+        np.testing.assert_allclose(got, exact, rtol=1e-3)
+        assert math.isnan(grid.at([(math.nan, 1.0)])[0])
+        assert math.isnan(grid.at([(1.0, math.inf)])[0])
 
 
-def test_ground_sampling_grid_is_nan_where_the_rays_miss_the_ground() -> None:
-    """A camera looking above the horizon in its top rows: NaN there, as the exact rays."""
-    camera = CameraModel(mounting=CameraMounting(pitch_rad=math.radians(15)))
-    grid = GroundSamplingGrid.of(camera)
-    top, bottom = grid.at([(320.0, 0.0), (320.0, 479.0)])
-    assert math.isnan(float(camera.metres_per_pixel(np.array([[320.0, 0.0]]))[0]))
-    assert math.isnan(top) and bottom == pytest.approx(
-        float(camera.metres_per_pixel(np.array([[320.0, 479.0]]))[0]), rel=1e-4)
+def test_ground_sampling_grid_serves_the_image_of_a_usual_camera_from_its_cells() -> None:
+    """For a straight-down camera or a 60-degree one with lens distortion, every cell over the
+    image passes the accuracy check (no exact rays in the frame's lookups); with the horizon
+    in view the cells near it fail it; the grid has 80 cells across at any resolution."""
+    for camera in (CameraModel(), CameraModel(intrinsics=DISTORTED), *(
+            CameraModel(intrinsics=d, mounting=CameraMounting(pitch_rad=math.radians(60)))
+            for d in (DISTORTED, CameraIntrinsics(k1=-0.21)))):
+        grid = GroundSamplingGrid.of(camera)
+        inside = [row[8:-8] for row in grid.usable[8:-8]]
+        assert all(all(row) for row in inside)
+    low = GroundSamplingGrid.of(CameraModel(mounting=CameraMounting(pitch_rad=math.radians(21))))
+    assert not all(low.usable[8]) and all(low.usable[-9])
+    for size in ((640, 480), (1920, 1440), (333, 250)):
+        grid = GroundSamplingGrid.of(CameraModel().scaled(*size))
+        assert len(grid.usable[0]) == 80 + 2 * 8

@@ -17,7 +17,7 @@ import yaml
 from lettuce_harvester.control.geometry import CameraWindow, Pose, VehicleGeometry
 from lettuce_harvester.params import ParamError, config_dir, to_flat
 from lettuce_harvester.perception import border
-from lettuce_harvester.perception.camera_model import CameraModel
+from lettuce_harvester.perception.camera_model import CameraIntrinsics, CameraModel, CameraMounting
 from lettuce_harvester.perception.detector import (
     DetectorParams,
     Head,
@@ -508,6 +508,30 @@ def test_components_at_points_equal_opencvs_labelling() -> None:
         xs = [float(x) for x in range(0, 2 * n, 2)]
         order = rng.permutation(len(xs))
         assert _check_components(many, [(xs[k], 1.0) for k in order] + [(1.0, 1.0)]) == n
+
+
+@pytest.mark.parametrize("camera", [
+    CameraModel(intrinsics=CameraIntrinsics(k1=-0.21, k2=0.06, p1=0.0012, p2=-0.0008),
+                mounting=CameraMounting(pitch_rad=math.radians(60), yaw_rad=0.2)),
+    CameraModel(mounting=CameraMounting(pitch_rad=math.radians(30))),
+], ids=["pitched-60deg-distorted", "pitched-30deg"])
+def test_local_ground_sampling_is_the_cameras_at_each_centre(camera: CameraModel) -> None:
+    """The expected sizes of ball candidates come from the ground sampling at their own
+    centres, at the head-top plane: ``_local_gsd`` (work px, scale factors sx != sy) equals
+    the camera's exact metres per pixel there (within 1e-3), for centres in the image and up
+    to 60 work px outside it; the image centre's value differs by far more."""
+    det = LettuceDetector(dataclasses.replace(DetectorParams(), head_height_m=0.15), camera)
+    rng = np.random.default_rng(2)
+    sx, sy = 2.0, 1.6
+    centres = [(float(u), float(v)) for u, v in zip(rng.uniform(-60, 380, 200),
+                                                     rng.uniform(-60, 360, 200), strict=True)]
+    uv = np.array([((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in centres])
+    exact = camera.metres_per_pixel(uv, 0.15) * math.sqrt(sx * sy)
+    ok = np.isfinite(exact)
+    assert ok.mean() > 0.9
+    got = det._local_gsd(centres, sx, sy)
+    np.testing.assert_allclose(got[ok], exact[ok], rtol=1e-3)
+    assert np.ptp(exact[ok]) > 0.2 * np.median(exact[ok])  # not a constant
 
 
 def test_fill_holes_fills_exactly_the_background_that_does_not_reach_the_border() -> None:

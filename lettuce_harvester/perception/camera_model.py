@@ -264,58 +264,84 @@ class CameraModel:
                 math.degrees(2.0 * math.atan(0.5 * k.height_px / k.fy)))
 
 
-SAMPLING_GRID_STEP_PX = 8.0
-"""Spacing (image px) of ``GroundSamplingGrid``'s nodes. The ground sampling varies smoothly:
-bilinear between nodes 8 px apart, it is within 2e-4 (relative) of the exact value for a camera
-pitched 60 deg with strong lens distortion (k1 = -0.21), within 5e-5 without the distortion,
-and exact (to rounding) for a straight-down camera without distortion. The detector's size
-checks have tolerances of tens of percent."""
-SAMPLING_GRID_MARGIN = 8
-"""Nodes beyond each image edge (64 px at 8 px steps): a head cut by the border may have its
-centre outside the image."""
+SAMPLING_GRID_CELLS = 80
+"""``GroundSamplingGrid`` has this many cells across the image width (8 px at 640 px), at any
+resolution, so its build cost and its accuracy relative to the image do not depend on it."""
+SAMPLING_GRID_MARGIN = 0.1
+"""The grid extends this share of the image width beyond every edge (64 px at 640 px, about
+the largest ball's radius there): a head cut by the border may have its centre outside."""
+SAMPLING_GRID_TOLERANCE = 5e-4
+"""A cell is used only where bilinear interpolation at its centre is within this (relative)
+of the exact ground sampling; elsewhere (near the horizon, past the undistortion's reach)
+a lookup falls back to exact rays. Lookups are then within about this everywhere (measured:
+4.9e-4 for cameras pitched 21 and 30 deg, 2e-4 pitched 60 deg with lens distortion, 1e-13
+straight down without), and every cell over the image is used for a camera straight down or
+pitched 60 deg with lens distortion (tested). The detector's size checks have tolerances of
+tens of percent."""
 
 
 @dataclass(frozen=True)
 class GroundSamplingGrid:
-    """A camera's ground sampling (``CameraModel.metres_per_pixel`` on the plane
-    ``plane_z``) sampled on a grid of pixels, for the few lookups per frame of a detector:
-    bilinear interpolation in plain Python costs microseconds, where a batch of exact rays
-    costs about 0.1 ms. ``values[j, i]``: metres per pixel at pixel (u0 + i step, v0 + j step)
-    (NaN where the ray misses the plane); beyond the grid the edge cells extend."""
+    """A camera's ground sampling (``CameraModel.metres_per_pixel`` on the plane ``plane_z``,
+    metres per pixel) sampled on a grid of pixels, for the few lookups per frame of a
+    detector: bilinear interpolation in plain Python costs microseconds where a batch of exact
+    rays costs about 0.1 ms. ``values[j][i]``: at pixel (u0 + i step, v0 + j step);
+    ``usable[j][i]``: cell (i, j) (between nodes i, i + 1 and j, j + 1) is within
+    ``SAMPLING_GRID_TOLERANCE`` at its centre and all its nodes are finite. Pixels outside
+    the grid or in an unusable cell are computed with exact rays (``camera``)."""
 
+    camera: CameraModel
+    plane_z: float
     u0: float
     v0: float
     step: float
-    values: tuple[tuple[float, ...], ...]
+    values: list[list[float]]
+    usable: list[list[bool]]
 
     @classmethod
-    def of(cls, camera: CameraModel, plane_z: float = 0.0,
-           step: float = SAMPLING_GRID_STEP_PX, margin: int = SAMPLING_GRID_MARGIN
-           ) -> GroundSamplingGrid:
+    def of(cls, camera: CameraModel, plane_z: float = 0.0) -> GroundSamplingGrid:
         w, h = camera.size
+        step = w / SAMPLING_GRID_CELLS
+        margin = math.ceil(SAMPLING_GRID_MARGIN * SAMPLING_GRID_CELLS)
         us = np.arange(-margin, math.ceil((w - 1) / step) + margin + 1) * step
         vs = np.arange(-margin, math.ceil((h - 1) / step) + margin + 1) * step
         uu, vv = np.meshgrid(us, vs)
-        g = camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())), plane_z)
-        rows = tuple(tuple(float(x) for x in row) for row in g.reshape(uu.shape))
-        return cls(float(us[0]), float(vs[0]), float(step), rows)
+        g = camera.metres_per_pixel(np.column_stack((uu.ravel(), vv.ravel())),
+                                    plane_z).reshape(uu.shape)
+        cu, cv = np.meshgrid(us[:-1] + 0.5 * step, vs[:-1] + 0.5 * step)
+        exact = camera.metres_per_pixel(np.column_stack((cu.ravel(), cv.ravel())),
+                                        plane_z).reshape(cu.shape)
+        bilinear = 0.25 * (g[:-1, :-1] + g[:-1, 1:] + g[1:, :-1] + g[1:, 1:])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            usable = np.abs(bilinear / exact - 1.0) <= SAMPLING_GRID_TOLERANCE  # NaN: False
+        return cls(camera, plane_z, float(us[0]), float(vs[0]), float(step), g.tolist(),
+                   usable.tolist())
 
     def at(self, uv: list[tuple[float, float]]) -> list[float]:
-        """Metres per pixel at pixels ``uv`` (image px), bilinear between the nodes."""
-        g = self.values
-        i_max, j_max = len(g[0]) - 2, len(g) - 2
-        out = []
-        for u, v in uv:
+        """Metres per pixel at pixels ``uv`` (image px): bilinear between the nodes, or exact
+        where the grid does not serve (NaN where the ray misses the plane)."""
+        g, ok = self.values, self.usable
+        n_i, n_j = len(ok[0]), len(ok)
+        out: list[float] = []
+        exact: list[int] = []
+        for k, (u, v) in enumerate(uv):
             fu, fv = (u - self.u0) / self.step, (v - self.v0) / self.step
+            out.append(math.nan)
             if not (math.isfinite(fu) and math.isfinite(fv)):
-                out.append(math.nan)
                 continue
-            i = min(max(math.floor(fu), 0), i_max)
-            j = min(max(math.floor(fv), 0), j_max)
-            a, b = min(max(fu - i, 0.0), 1.0), min(max(fv - j, 0.0), 1.0)
+            i, j = math.floor(fu), math.floor(fv)
+            if not (0 <= i < n_i and 0 <= j < n_j and ok[j][i]):
+                exact.append(k)
+                continue
+            a, b = fu - i, fv - j
             top, bottom = g[j], g[j + 1]
-            out.append((1.0 - b) * ((1.0 - a) * top[i] + a * top[i + 1])
-                       + b * ((1.0 - a) * bottom[i] + a * bottom[i + 1]))
+            out[k] = ((1.0 - b) * ((1.0 - a) * top[i] + a * top[i + 1])
+                      + b * ((1.0 - a) * bottom[i] + a * bottom[i + 1]))
+        if exact:
+            rays = self.camera.metres_per_pixel(np.array([uv[k] for k in exact], float),
+                                                self.plane_z)
+            for k, value in zip(exact, rays.tolist(), strict=True):
+                out[k] = value
         return out
 
 

@@ -598,7 +598,7 @@ class LettuceDetector:
             raise ParamError("camera: the image centre does not look at the ground plane")
         if scale is None:
             self._gsd_centre = gsd
-        self._gsd_grid = GroundSamplingGrid.of(self.camera, z)  # for _local_gsd
+            self._gsd_grid = GroundSamplingGrid.of(self.camera, z)  # for _local_gsd
         # an oblique camera: balls are smaller far away (sizes are checked at each blob's own
         # scale) and foreshortened (shapes are judged on the ground, see oblique.py)
         uu, vv = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))

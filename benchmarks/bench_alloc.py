@@ -7,15 +7,15 @@ them. Then ``pairs`` times, in turn, a fresh child process with glibc's default 
 one that calls ``keep_freed_memory()`` first, as the package's nodes and CLI do at start-up.
 Each child loads the frames and, as the camera node does with each image message, gives the
 detector a fresh copy of each frame: best of 3 per frame, median over the frames. Prints each
-child's median and peak resident memory, and the ratio kept / default per pair (the pairs run
-back to back, so a change in the machine's speed moves both).
+child's median and peak resident memory, and the ratio kept / default per pair (the two runs
+of a pair are back to back, which runs first alternates, so a change in the machine's speed
+moves both).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
 import subprocess
 import sys
@@ -69,8 +69,17 @@ def child(path: str, kept: bool) -> None:
             detector.detect(image)
             best = min(best, time.perf_counter() - t0)
         times.append(1e3 * best)
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(json.dumps({"status": status, "median_ms": statistics.median(times), "rss_mb": rss_mb}))
+    print(json.dumps({"status": status, "median_ms": statistics.median(times),
+                      "rss_mb": peak_rss_mb()}))
+
+
+def peak_rss_mb() -> float:
+    """This process's own peak resident memory (VmHWM, MB). Not ``getrusage``: a child started
+    by vfork + exec (Python's subprocess) inherits its parent's maximum there."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         path = str(Path(tmp) / "frames.npy")
         np.save(path, render_frames(args.frames))
         runs: dict[str, list[dict]] = {"default": [], "kept": []}
-        for _ in range(args.pairs):
-            for mode in ("default", "kept"):
+        for pair in range(args.pairs):  # which runs first alternates
+            for mode in ("default", "kept")[::1 if pair % 2 == 0 else -1]:
                 out = subprocess.run([sys.executable, __file__, "--child", path, mode],
                                      capture_output=True, text=True, check=True)
                 runs[mode].append(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -95,9 +104,9 @@ def main(argv: list[str] | None = None) -> int:
           "best of 3 per frame")
     for mode, rs in runs.items():
         meds = ", ".join(f"{r['median_ms']:.2f}" for r in rs)
-        rss = max(r["rss_mb"] for r in rs)
+        rss = ", ".join(f"{r['rss_mb']:.0f}" for r in rs)
         print(f"  {mode:8s} ({rs[0]['status']}): median ms per frame {meds}; "
-              f"peak RSS {rss:.0f} MB")
+              f"peak RSS MB {rss}")
     ratios = [k["median_ms"] / d["median_ms"] for d, k in zip(runs["default"], runs["kept"],
                                                                 strict=True)]
     print("  kept / default per pair: " + ", ".join(f"{r:.2f}x" for r in ratios)

@@ -13,6 +13,13 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 
+@pytest.fixture(autouse=True)
+def _allocator_left_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    """In-process CLI runs do not change glibc's allocator for the rest of the test session
+    (``allocator.keep_freed_memory`` is tested on its own, in subprocesses)."""
+    monkeypatch.setattr("lettuce_harvester.tools.cli.keep_freed_memory", lambda: "set (tests)")
+
+
 @pytest.fixture(scope="class")
 def ctx() -> Any:
     """An initialised rclpy context of its own for the rclpy tests (shut down after them)."""

@@ -72,14 +72,15 @@ def test_field_paths_are_taken_verbatim(tmp_path: Path,
         assert json.loads(capsys.readouterr().out)["heads"] == 10
 
 
-def test_every_command_first_keeps_freed_memory(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_every_command_first_keeps_freed_memory(monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
     """The CLI tells glibc's allocator to keep freed memory before it runs a command, as the
-    nodes do (``allocator.keep_freed_memory``)."""
-    calls: list[str] = []
+    nodes do (``allocator.keep_freed_memory``): when it is called, nothing is printed yet."""
+    printed_before: list[str] = []
     monkeypatch.setattr("lettuce_harvester.tools.cli.keep_freed_memory",
-                        lambda: calls.append("kept") or "set")
+                        lambda: printed_before.append(capsys.readouterr().out) or "set")
     assert main(["scenarios"]) == 0
-    assert calls == ["kept"]
+    assert printed_before == [""] and "hard" in capsys.readouterr().out
 
 
 def test_listing_commands(capsys: pytest.CaptureFixture[str]) -> None:

@@ -557,9 +557,13 @@ def test_fill_holes_fills_exactly_the_background_that_does_not_reach_the_border(
     ring[4, 0:3] = 0  # and a channel from the hole's side to the left edge: not enclosed
     corner = np.full((9, 9), 255, np.uint8)
     corner[0:3, 0:3], corner[3:5, 3:5] = 0, 0  # touches the border region at a corner only
-    masks += [ring, corner, np.zeros((5, 7), np.uint8), np.full((5, 7), 255, np.uint8)]
+    masks += [ring, corner, np.zeros((5, 7), np.uint8), np.full((5, 7), 255, np.uint8),
+              np.zeros((1, 1), np.uint8), np.full((1, 1), 9, np.uint8), np.zeros((1, 5), np.uint8),
+              np.asfortranarray(masks[3]), masks[4][::2, ::3]]
     for mask in masks:
-        np.testing.assert_array_equal(fill_holes(mask), by_labelling(mask))
+        out = fill_holes(mask)
+        assert out.shape == mask.shape and out.dtype == np.uint8
+        np.testing.assert_array_equal(out, by_labelling(mask))
     assert fill_holes(corner)[3:5, 3:5].min() == 255
     assert fill_holes(ring)[3:6, 3:6].max() == 0
 

@@ -666,3 +666,41 @@ def test_uncaught_exception_still_puts_stop_on_the_bus_and_fails() -> None:
                        timeout=60, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode != 0 and "a bug in a callback" in r.stderr, r.stderr[-2000:]
     assert "LAST STOP DROVE True" in r.stdout, r.stdout + r.stderr[-2000:]
+
+
+_ALLOCATOR_SCRIPT = '''
+import rclpy
+from rclpy.node import Node
+from rclpy.task import Future
+from lettuce_harvester.nodes import ros_common
+
+order = []
+real = ros_common.keep_freed_memory
+ros_common.keep_freed_memory = lambda: order.append("kept") or real()
+
+class Probe(Node):
+    def __init__(self):
+        order.append("node, rclpy initialised" if rclpy.ok() else "node before init")
+        super().__init__("allocator_probe")
+        self.finished = Future()
+        self.finished.set_result(True)
+
+ros_common.run(Probe)
+print("ORDER", order)
+'''
+
+
+def test_run_keeps_freed_memory_before_init_and_logs_a_users_setting() -> None:
+    """``run`` sets the allocator (``allocator.keep_freed_memory``) before ``rclpy.init`` and
+    the node, and logs what it did: with the user's own ``MALLOC_TOP_PAD_`` it leaves glibc
+    alone and says so at INFO."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, MALLOC_TOP_PAD_="131072")
+    r = subprocess.run([sys.executable, "-c", _ALLOCATOR_SCRIPT], capture_output=True,
+                       text=True, timeout=60, env=env, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ORDER ['kept', 'node, rclpy initialised']" in r.stdout, r.stdout + r.stderr
+    assert "allocator: left to the user (MALLOC_TOP_PAD_)" in r.stderr, r.stderr[-2000:]

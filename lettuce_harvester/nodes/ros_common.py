@@ -159,12 +159,14 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None,
     reason; an exception from a callback is re-raised after the cleanup.
     """
     stop = StopSignals().install()
-    keep_freed_memory()  # per-frame arrays reuse the heap's pages (see allocator.py)
+    allocator = keep_freed_memory()  # per-frame arrays reuse the heap's pages (allocator.py)
     rclpy.init(args=args)
     node: Node | None = None
     failed = ""
     try:
         node = make_node()
+        log = node.get_logger()
+        (log.debug if allocator == "set" else log.info)(f"allocator: {allocator}")
         if before_spin is not None:
             before_spin(node)
         # what start-up made (modules, parameters, the node) lives as long as the process:

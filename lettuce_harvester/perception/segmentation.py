@@ -142,12 +142,14 @@ def open_close(mask: np.ndarray, open_px: int, close_px: int) -> np.ndarray:
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """Fill the background regions of a uint8 0/255 mask that do not reach the image border."""
+    """Fill (with 255) the background (0) regions of a uint8 mask that do not reach the image
+    border, 4-connected; the mask's own pixels keep their values."""
     # the background reached from outside (a one-pixel frame of background joins every
-    # border pixel) becomes 255; what stays 0 is enclosed
+    # border pixel) becomes 255; what stays 0 is enclosed (inRange, not compare: compare
+    # takes a 1 x 1 array for a scalar)
     flood = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     cv2.floodFill(flood, None, (0, 0), 255)
-    return cv2.bitwise_or(mask, cv2.compare(flood[1:-1, 1:-1], 0, cv2.CMP_EQ))
+    return cv2.bitwise_or(mask, cv2.inRange(flood[1:-1, 1:-1], 0, 0))
 
 
 @dataclass(frozen=True)

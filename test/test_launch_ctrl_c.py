@@ -84,7 +84,7 @@ class Launch:
             try:
                 m = self.bus.recv(0.05)
             except Exception:  # the hub has gone (after its linger): nothing more to read
-                self.bus = None
+                self.close_bus()
                 return
             if m is not None:
                 d = P.decode(m)
@@ -120,12 +120,20 @@ class Launch:
             if self.proc.poll() is None:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
-            if self.bus is not None:
-                try:
-                    self.bus.shutdown()
-                except Exception:
-                    pass
+            self.close_bus()
         return out
+
+    def close_bus(self) -> None:
+        """Shut the client down; its socket may be gone with the hub, and then python-can's
+        ``__del__`` would try again later and print an ignored exception: mark it shut down
+        (``BusABC.shutdown``) when the client's own shutdown fails."""
+        bus, self.bus = self.bus, None
+        if bus is None:
+            return
+        try:
+            bus.shutdown()
+        except Exception:
+            can.BusABC.shutdown(bus)
 
 
 def _assert_clean(out: str, launch: Launch) -> None:

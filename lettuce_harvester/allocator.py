@@ -8,8 +8,9 @@ on pages the kernel must map and zero again: one page fault per 4 kB. glibc rais
 threshold by itself after the first such block is freed, so how much of this a process pays
 depends on what it did before. On the shared machines this package is developed on a fault is
 slow: in fresh processes that give the detector a new copy of each frame, as the camera node
-does, ``LettuceDetector.detect`` took 0.72x the time per frame with the settings below
-(``benchmarks/bench_alloc.py``), and the gain lasted over hundreds of frames.
+does, ``LettuceDetector.detect`` took 0.65-0.85x the time per frame with the settings below
+(median 0.77x over four pairs, ``benchmarks/bench_alloc.py``), and the gain lasted over
+hundreds of frames.
 
 ``keep_freed_memory`` sets both thresholds high, so blocks of up to ``MMAP_THRESHOLD_BYTES`` come
 from the heap and up to ``TRIM_THRESHOLD_BYTES`` of freed heap stay mapped. The process then
